@@ -1,0 +1,32 @@
+"""ermrl: DDPG, TD3 and SAC with ERM replay and AN2N exploration, in JAX.
+
+The package imports nothing heavy at import time; `train` and `load_policy` import on first use.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+__version__ = "0.1.0"
+
+if TYPE_CHECKING:
+    from ermrl.config import RunConfig
+    from ermrl.policy import NumpyPolicy
+
+
+def train(config: RunConfig) -> Path:
+    """Train one run and return its run folder (see `ermrl.config.RunConfig`)."""
+    from ermrl.loop import run
+
+    return run(config)
+
+
+def load_policy(run_dir: str | Path) -> NumpyPolicy:
+    """Load a trained policy as a numpy-only callable obs -> action (in the env's units)."""
+    from ermrl.policy import NumpyPolicy
+
+    return NumpyPolicy.load(Path(run_dir))
+
+
+__all__ = ["__version__", "load_policy", "train"]

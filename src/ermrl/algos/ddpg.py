@@ -1,0 +1,78 @@
+"""DDPG: Lillicrap et al., "Continuous control with deep reinforcement learning", ICLR 2016,
+https://arxiv.org/abs/1509.02971, in the form of the ERM paper (Alg. 2, corrected; spec section 5).
+
+Where this deviates from the paper:
+1. The ERM paper's settings, not the DDPG paper's: 2x256 ReLU for actor and critic with the action
+   entering at the input, Adam lr 1e-3 for both, no weight decay, batch 100, tau 0.005
+   (the same as Fujimoto's "OurDDPG").
+2. Gaussian exploration noise (explore.py) instead of Ornstein-Uhlenbeck.
+3. Actions live in [-1, 1] (envs.py rescales); `terminated` only stops bootstrapping.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from ermrl.algos.common import Agent, adam_step, mse, soft_update, td_target
+from ermrl.config import RunConfig
+from ermrl.networks import Actor, Critic
+
+
+class DDPGState(flax.struct.PyTreeNode):
+    actor: Any
+    critic: Any
+    actor_target: Any
+    critic_target: Any
+    actor_opt: Any
+    critic_opt: Any
+    key: jax.Array
+
+
+def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
+    actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=1)
+    opt = optax.adam(cfg.lr)
+
+    def init(key: jax.Array) -> DDPGState:
+        k_actor, k_critic, key = jax.random.split(key, 3)
+        obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+        pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
+        return DDPGState(pa, pc, pa, pc, opt.init(pa), opt.init(pc), key)
+
+    def update(s: DDPGState, b: Any) -> tuple[DDPGState, dict]:
+        # y = r + gamma * not_done * Q'(s', mu'(s'))
+        q_next = critic.apply(s.critic_target, b.next_obs, actor.apply(s.actor_target, b.next_obs))
+        y = td_target(b.reward, b.terminated, q_next[0], cfg.gamma)
+
+        def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
+            q = critic.apply(p, b.obs, b.action)
+            return mse(q, y), q
+
+        (lc, q), g = jax.value_and_grad(critic_loss, has_aux=True)(s.critic)
+        pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
+
+        def actor_loss(p: Any) -> jax.Array:
+            return -critic.apply(pc, b.obs, actor.apply(p, b.obs))[0].mean()
+
+        la, ga = jax.value_and_grad(actor_loss)(s.actor)
+        pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
+        new = DDPGState(pa, pc, soft_update(s.actor_target, pa, cfg.tau),
+                        soft_update(s.critic_target, pc, cfg.tau), actor_opt, critic_opt, s.key)
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}
+
+    def act(s: DDPGState, obs: jax.Array) -> jax.Array:
+        return actor.apply(s.actor, obs)
+
+    def behaviour(s: DDPGState, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mu = actor.apply(s.actor, obs)
+        return mu, jnp.zeros_like(mu)
+
+    def q(s: DDPGState, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(s.critic, obs, action)[0]
+
+    return Agent("ddpg", False, init, jax.jit(act), jax.jit(behaviour), jax.jit(update),
+                 jax.jit(q), lambda s: s.actor, ("critic_loss", "actor_loss", "q_mean"))

@@ -1,0 +1,114 @@
+"""SAC: Haarnoja et al., "Soft Actor-Critic Algorithms and Applications", 2018,
+https://arxiv.org/abs/1812.05905 (v2: twin critics, learned temperature; spec section 5).
+
+Where this deviates from the paper or common implementations:
+1. The ERM paper's unified settings: lr 1e-3 (actor, critics and temperature) and batch 100,
+   where SAC uses 3e-4 and 256.
+2. The temperature loss is -log(alpha) * (log pi + H_target), as in SB3 and the spec, initial
+   alpha 1; target entropy -dim(A).
+3. One update per step runs critic, then actor (against the just-updated critics), then
+   temperature (with the actor step's log pi), then the soft target update; no target actor.
+4. The twin critics are one vmapped network. Actions live in [-1, 1] (envs.py rescales).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from ermrl.algos.common import Agent, adam_step, mse, soft_update, td_target
+from ermrl.config import RunConfig
+from ermrl.networks import Critic, GaussianActor, squashed_log_prob
+
+
+class SACState(flax.struct.PyTreeNode):
+    actor: Any
+    critic: Any
+    critic_target: Any
+    log_alpha: jax.Array
+    actor_opt: Any
+    critic_opt: Any
+    alpha_opt: Any
+    key: jax.Array
+
+
+def sample_action(mean: jax.Array, log_std: jax.Array, key: jax.Array
+                  ) -> tuple[jax.Array, jax.Array]:
+    """Reparameterised tanh-Gaussian sample and its log-probability."""
+    u = mean + jnp.exp(log_std) * jax.random.normal(key, mean.shape)
+    return jnp.tanh(u), squashed_log_prob(u, mean, log_std)
+
+
+def soft_target(reward: jax.Array, terminated: jax.Array, q_next: jax.Array, logp_next: jax.Array,
+                alpha: jax.Array, gamma: float) -> jax.Array:
+    """y = r + gamma * not_done * (min_j Q'_j(s', a') - alpha * log pi(a'|s'))."""
+    return td_target(reward, terminated, q_next.min(axis=0) - alpha * logp_next, gamma)
+
+
+def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
+    c = cfg.sac
+    actor = GaussianActor(cfg.hidden_sizes, act_dim, c.log_std_min, c.log_std_max)
+    critic = Critic(cfg.hidden_sizes, n=2)
+    opt = optax.adam(cfg.lr)
+    target_entropy = -float(act_dim) if c.target_entropy is None else c.target_entropy
+    auto = c.alpha is None
+
+    def init(key: jax.Array) -> SACState:
+        k_actor, k_critic, key = jax.random.split(key, 3)
+        obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+        pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
+        log_alpha = jnp.log(jnp.float32(c.init_alpha if auto else max(c.alpha, 1e-30)))
+        return SACState(pa, pc, pc, log_alpha, opt.init(pa), opt.init(pc), opt.init(log_alpha),
+                        key)
+
+    def update(s: SACState, b: Any) -> tuple[SACState, dict]:
+        key, k_next, k_pi = jax.random.split(s.key, 3)
+        alpha = jnp.exp(s.log_alpha) if auto else jnp.float32(c.alpha)
+        a_next, logp_next = sample_action(*actor.apply(s.actor, b.next_obs), k_next)
+        q_next = critic.apply(s.critic_target, b.next_obs, a_next)
+        y = soft_target(b.reward, b.terminated, q_next, logp_next, alpha, cfg.gamma)
+
+        def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
+            q = critic.apply(p, b.obs, b.action)
+            return mse(q, y), q
+
+        (lc, q), g = jax.value_and_grad(critic_loss, has_aux=True)(s.critic)
+        pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
+
+        def actor_loss(p: Any) -> tuple[jax.Array, jax.Array]:
+            a, logp = sample_action(*actor.apply(p, b.obs), k_pi)
+            return jnp.mean(alpha * logp - critic.apply(pc, b.obs, a).min(axis=0)), logp
+
+        (la, logp), ga = jax.value_and_grad(actor_loss, has_aux=True)(s.actor)
+        pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
+
+        def alpha_loss(log_alpha: jax.Array) -> jax.Array:
+            return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+
+        lt, gt = jax.value_and_grad(alpha_loss)(s.log_alpha)
+        if auto:
+            log_alpha, alpha_opt = adam_step(opt, gt, s.alpha_opt, s.log_alpha)
+        else:
+            log_alpha, alpha_opt = s.log_alpha, s.alpha_opt
+        new = SACState(pa, pc, soft_update(s.critic_target, pc, cfg.tau), log_alpha, actor_opt,
+                       critic_opt, alpha_opt, key)
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(), "alpha": alpha,
+                     "alpha_loss": lt, "entropy": -logp.mean()}
+
+    def act(s: SACState, obs: jax.Array) -> jax.Array:
+        return jnp.tanh(actor.apply(s.actor, obs)[0])
+
+    def behaviour(s: SACState, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mean, log_std = actor.apply(s.actor, obs)
+        return mean, jnp.exp(log_std)
+
+    def q(s: SACState, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(s.critic, obs, action).min(axis=0)
+
+    names = ("critic_loss", "actor_loss", "q_mean", "alpha", "alpha_loss", "entropy")
+    return Agent("sac", True, init, jax.jit(act), jax.jit(behaviour), jax.jit(update),
+                 jax.jit(q), lambda s: s.actor, names)

@@ -1,0 +1,99 @@
+"""TD3: Fujimoto, van Hoof & Meger, "Addressing Function Approximation Error in Actor-Critic
+Methods", ICML 2018, https://arxiv.org/abs/1802.09477 (and spec section 5).
+
+Where this deviates from the paper or its reference code:
+1. Actions live in [-1, 1] (envs.py rescales), so max_action = 1 in every formula.
+2. Lr 1e-3 and batch 100 (the ERM paper's unified settings; TD3's own code uses 3e-4 and 256).
+3. The twin critics are one vmapped network (same math as two networks, one matmul each layer).
+4. Terminal handling uses `terminated` only; time-limit truncations bootstrap.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from ermrl.algos.common import Agent, adam_step, mse, soft_update, td_target
+from ermrl.config import RunConfig
+from ermrl.networks import Actor, Critic
+
+
+class TD3State(flax.struct.PyTreeNode):
+    actor: Any
+    critic: Any
+    actor_target: Any
+    critic_target: Any
+    actor_opt: Any
+    critic_opt: Any
+    key: jax.Array
+    updates: jax.Array  # critic updates so far
+
+
+def smoothed_target_action(mu_next: jax.Array, key: jax.Array, noise: float,
+                           clip: float) -> jax.Array:
+    """a' = clip(mu'(s') + clip(N(0, noise^2), -clip, clip), -1, 1): target policy smoothing."""
+    eps = jnp.clip(noise * jax.random.normal(key, mu_next.shape), -clip, clip)
+    return jnp.clip(mu_next + eps, -1.0, 1.0)
+
+
+def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
+    actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=2)
+    opt = optax.adam(cfg.lr)
+    c = cfg.td3
+
+    def init(key: jax.Array) -> TD3State:
+        k_actor, k_critic, key = jax.random.split(key, 3)
+        obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
+        pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
+        return TD3State(pa, pc, pa, pc, opt.init(pa), opt.init(pc), key, jnp.zeros((), jnp.int32))
+
+    def update(s: TD3State, b: Any) -> tuple[TD3State, dict]:
+        key, k_noise = jax.random.split(s.key)
+        a_next = smoothed_target_action(actor.apply(s.actor_target, b.next_obs), k_noise,
+                                        c.target_noise, c.noise_clip)
+        # Clipped double Q: the smaller of the twin target critics.
+        q_next = critic.apply(s.critic_target, b.next_obs, a_next).min(axis=0)
+        y = td_target(b.reward, b.terminated, q_next, cfg.gamma)
+
+        def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
+            q = critic.apply(p, b.obs, b.action)
+            return mse(q, y), q
+
+        (lc, q), g = jax.value_and_grad(critic_loss, has_aux=True)(s.critic)
+        pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
+        updates = s.updates + 1
+
+        def actor_step(_: None) -> tuple[Any, Any, Any, Any, jax.Array]:
+            def actor_loss(p: Any) -> jax.Array:
+                return -critic.apply(pc, b.obs, actor.apply(p, b.obs))[0].mean()
+
+            la, ga = jax.value_and_grad(actor_loss)(s.actor)
+            pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
+            return (pa, actor_opt, soft_update(s.actor_target, pa, cfg.tau),
+                    soft_update(s.critic_target, pc, cfg.tau), la)
+
+        def skip(_: None) -> tuple[Any, Any, Any, Any, jax.Array]:
+            return s.actor, s.actor_opt, s.actor_target, s.critic_target, jnp.float32(jnp.nan)
+
+        # Delayed policy updates: actor and all targets move on every d-th critic update.
+        pa, actor_opt, at, ct, la = jax.lax.cond(updates % c.policy_delay == 0, actor_step, skip,
+                                                 None)
+        new = TD3State(pa, pc, at, ct, actor_opt, critic_opt, key, updates)
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}
+
+    def act(s: TD3State, obs: jax.Array) -> jax.Array:
+        return actor.apply(s.actor, obs)
+
+    def behaviour(s: TD3State, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mu = actor.apply(s.actor, obs)
+        return mu, jnp.zeros_like(mu)
+
+    def q(s: TD3State, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(s.critic, obs, action).min(axis=0)
+
+    return Agent("td3", False, init, jax.jit(act), jax.jit(behaviour), jax.jit(update),
+                 jax.jit(q), lambda s: s.actor, ("critic_loss", "actor_loss", "q_mean"))

@@ -1,0 +1,143 @@
+"""`ermrl train | evaluate`: dispatch only. Flags come from the config dataclasses via tyro.
+
+Every user error ends as one line on stderr (`ermrl <cmd>: error: ...`) and exit code 2.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import TypeVar
+
+import tyro
+
+from ermrl import __version__
+from ermrl.errors import ErmrlError
+
+T = TypeVar("T")
+
+USAGE = """usage: ermrl <command> [options]
+
+commands:
+  train      train one run (DDPG, TD3 or SAC; --erm for the paper's method)
+  evaluate   re-evaluate the saved policy of a run folder
+
+'ermrl <command> --help' lists every option of a command."""
+
+
+class UsageError(ErmrlError):
+    pass
+
+
+def _tyro_message(text: str) -> str:
+    """The first paragraph inside tyro's error box, as one line."""
+    lines = []
+    for raw in text.splitlines():
+        line = raw.strip().strip("│").strip()
+        if raw.strip().startswith("╭") or not line:
+            continue
+        if set(line) <= {"─", "╰", "╯"}:
+            break
+        lines.append(line)
+    return " ".join(lines) or "invalid arguments"
+
+
+def parse(cls: Callable[..., T], args: Sequence[str], prog: str) -> T:
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(err):
+            return tyro.cli(cls, args=list(args), prog=prog)
+    except SystemExit as e:
+        if e.code in (0, None):
+            raise
+        raise UsageError(f"{_tyro_message(err.getvalue())} (see '{prog} --help')") from None
+
+
+def expand_shorthands(args: Sequence[str]) -> list[str]:
+    """`--erm` is the paper's method: `--replay erm --explore an2n`."""
+    out: list[str] = []
+    for a in args:
+        out += ["--replay", "erm", "--explore", "an2n"] if a == "--erm" else [a]
+    return out
+
+
+def cmd_train(args: Sequence[str]) -> int:
+    from ermrl.config import RunConfig
+
+    cfg = parse(RunConfig, expand_shorthands(args), "ermrl train")
+    from ermrl.loop import run
+
+    run_dir = run(cfg)
+    from ermrl import results
+
+    rows = results.read_csv(run_dir / results.EVAL)
+    print(f"done: {run_dir}  final eval return {float(rows[-1]['mean_return']):.1f} "
+          f"(mean of {cfg.eval_episodes} episodes at step {rows[-1]['step']})")
+    return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluateArgs:
+    """Re-evaluate the deterministic policy saved in a run folder (numpy only, no JAX)."""
+
+    run_dir: tyro.conf.Positional[Path]
+    """The run folder (holds config.json and policy.safetensors)."""
+    episodes: int = 10
+    """Number of episodes."""
+    seed: int = 1000
+    """Seed of the evaluation env."""
+
+
+def cmd_evaluate(args: Sequence[str]) -> int:
+    from ermrl import load_policy, results
+    from ermrl.envs import make_env
+    from ermrl.evaluate import episode_returns, evaluate
+
+    a = parse(EvaluateArgs, args, "ermrl evaluate")
+    if a.episodes <= 0:
+        raise UsageError(f"--episodes must be a positive integer, got {a.episodes}")
+    config = results.read_config(a.run_dir)["config"]
+    policy = load_policy(a.run_dir)
+    # The numpy policy acts in the env's own units, as a deployed policy would.
+    env = make_env(config["env"], config.get("max_episode_steps"), rescale=False)
+    env.reset(seed=a.seed)
+    rets = episode_returns(evaluate(env, policy, a.episodes))
+    print(f"{a.run_dir}: {config['algo']} on {config['env']}, {a.episodes} episodes: "
+          f"return {rets.mean():.1f} ± {rets.std():.1f} (min {rets.min():.1f}, "
+          f"max {rets.max():.1f})")
+    return 0
+
+
+COMMANDS: dict[str, Callable[[Sequence[str]], int]] = {"train": cmd_train,
+                                                       "evaluate": cmd_evaluate}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv or argv[0] in ("-h", "--help"):
+        print(USAGE)
+        return 0 if argv else 2
+    if argv[0] == "--version":
+        print(f"ermrl {__version__}")
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"ermrl: error: unknown command '{name}'; choose one of "
+              f"{', '.join(COMMANDS)} (see 'ermrl --help')", file=sys.stderr)
+        return 2
+    try:
+        return COMMANDS[name](rest)
+    except ErmrlError as e:
+        print(f"ermrl {name}: error: {e}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"ermrl {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,260 @@
+"""Typed, documented configuration. `tyro` turns `RunConfig` into the `ermrl train` CLI.
+
+Every default is the paper's (spec section 1 and 12) unless its docstring says otherwise. The resolved
+config is written to `config.json` in every run folder. Stdlib only: this module is a leaf.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from ermrl.errors import ConfigError
+
+Algo = Literal["ddpg", "td3", "sac"]
+ReplayKind = Literal["uniform", "linear", "erm"]
+ExploreKind = Literal["gaussian", "an2n"]
+
+
+@dataclass(frozen=True)
+class TD3Config:
+    """TD3 extras (Fujimoto et al. 2018); noises are in units of max_action."""
+
+    target_noise: float = 0.2
+    """Std of the target policy smoothing noise."""
+    noise_clip: float = 0.5
+    """The smoothing noise is clipped to [-noise_clip, noise_clip]."""
+    policy_delay: int = 2
+    """The actor and all targets are updated once every `policy_delay` critic updates."""
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """SAC v2 extras (Haarnoja et al. 2018b)."""
+
+    alpha: float | None = None
+    """Fixed temperature; leave unset for the auto-tuned temperature (the default)."""
+    init_alpha: float = 1.0
+    """Initial temperature when auto-tuned."""
+    target_entropy: float | None = None
+    """Target entropy of the auto-tuned temperature; unset means -dim(A)."""
+    log_std_min: float = -20.0
+    """Lower clamp of the actor's log std."""
+    log_std_max: float = 2.0
+    """Upper clamp of the actor's log std."""
+
+
+@dataclass(frozen=True)
+class ERMConfig:
+    """ERM replay: two buffers, a scheduled key fraction, linear sampling (spec section 4)."""
+
+    two_buffers: bool = True
+    """Keep key and non-key transitions apart; off gives one buffer (ablation)."""
+    within_buffer: Literal["linear", "uniform"] = "linear"
+    """How ranks are drawn inside each buffer."""
+    key_capacity: int = 1_000_000
+    """Capacity of the key buffer."""
+    non_capacity: int = 1_000_000
+    """Capacity of the non-key buffer."""
+    prt_start: float = 0.4
+    """Prt_t at t = 0 (Prt_t = prt_start + (prt_end - prt_start) t/T)."""
+    prt_end: float = 0.2
+    """Prt_t at t = T."""
+    k_t_coef: float = 50.0
+    """K_t = k_t_coef * t/T."""
+    schedule_mode: Literal["fraction", "count"] = "fraction"
+    """How K_t is read: as a fraction of the batch (default) or as a number of samples."""
+    min_key_size: int = 1
+    """No key samples are drawn while the key buffer holds fewer than this many transitions."""
+
+
+@dataclass(frozen=True)
+class AN2NConfig:
+    """AN2N exploration: dilemma-state memory, key-state gate, noise on noise (spec section 3)."""
+
+    n_small: float = 0.05
+    """DDPG/TD3: std of the small noise applied in every state (x max_action)."""
+    n_big: float = 0.4
+    """DDPG/TD3: std of the big noise added on top in key states (x max_action)."""
+    noise_combine: Literal["add", "replace"] = "add"
+    """'add': small + big noise in key states; 'replace': big noise alone."""
+    sac_key_scale: float = 1.5
+    """SAC: behaviour std multiplier in key states."""
+    sac_nonkey_scale: float = 0.5
+    """SAC: behaviour std multiplier in non-key states."""
+    sac_scale_target: Literal["std", "variance"] = "std"
+    """SAC: scale the std by c ('std') or the variance by c ('variance', std by sqrt(c))."""
+    score: Literal[
+        "return_to_go", "return_to_go_no_bootstrap", "critic_q", "episode_return"
+    ] = "return_to_go"
+    """How an evaluation state is scored; the lowest-scored states become dilemma states."""
+    k_dilemma: int = 100
+    """Dilemma states kept per evaluation round (or per episode with pool='episode')."""
+    pool: Literal["round", "episode"] = "round"
+    """Select the k lowest over the whole round, or per episode."""
+    dilemma_capacity: int = 100_000
+    """FIFO capacity of the dilemma memory, in states."""
+    center: bool = False
+    """Subtract a running observation mean before the cosine similarity."""
+    gate: Literal["threshold", "quantile"] = "threshold"
+    """Key if sim >= tau_sim ('threshold'), or if sim is in the top target_fraction ('quantile')."""
+    tau_sim: float = 0.95
+    """Cosine-similarity threshold of the threshold gate."""
+    quantile_window: int = 10_000
+    """Number of recent similarities the quantile gate ranks against."""
+    target_fraction: float | None = None
+    """Quantile gate: share of states to flag; unset follows the Prt_t schedule."""
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One training run: `ermrl train` flags, `ermrl.train(RunConfig(...))` in Python."""
+
+    algo: Algo = "td3"
+    """Learning algorithm."""
+    env: str = "HalfCheetah-v5"
+    """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
+    total_steps: int = 1_000_000
+    """Environment steps T, warm-up included."""
+    seed: int = 0
+    """Seed of everything: networks, noise, sampling, the training env (the eval env uses seed+100)."""
+    out: Path | None = None
+    """Run folder; default runs/<algo>-<variant>-<env>-s<seed>."""
+    overwrite: bool = False
+    """Replace a run already in --out."""
+
+    replay: ReplayKind = "uniform"
+    """Replay scheme: uniform, linear (recency-weighted), erm (key/non-key buffers)."""
+    explore: ExploreKind = "gaussian"
+    """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
+    expl_noise: float = 0.1
+    """DDPG/TD3 baseline exploration std (x max_action); not used by SAC or AN2N."""
+
+    warmup_steps: int = 10_000
+    """Uniform-random steps before learning starts."""
+    batch_size: int = 100
+    """Minibatch size (bs_sum)."""
+    buffer_size: int = 1_000_000
+    """Replay capacity (uniform and linear replay)."""
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of actor and critics."""
+    lr: float = 1e-3
+    """Adam learning rate of actor, critics and SAC temperature."""
+    gamma: float = 0.99
+    """Discount."""
+    tau: float = 0.005
+    """Soft target update rate."""
+    update_every: int = 1
+    """One gradient update every this many env steps after warm-up."""
+    max_episode_steps: int | None = None
+    """Override the env's time limit."""
+
+    eval_every: int = 4000
+    """Evaluate every this many env steps (and at step 0 and at the end)."""
+    eval_episodes: int = 10
+    """Deterministic episodes per evaluation."""
+    log_every: int = 1000
+    """Write a train.csv row every this many env steps."""
+    tensorboard: bool = False
+    """Also log to TensorBoard (needs the 'tensorboard' extra)."""
+    progress: bool = True
+    """Show a progress bar when stderr is a terminal."""
+
+    td3: TD3Config = field(default_factory=TD3Config)
+    sac: SACConfig = field(default_factory=SACConfig)
+    erm: ERMConfig = field(default_factory=ERMConfig)
+    an2n: AN2NConfig = field(default_factory=AN2NConfig)
+
+    @property
+    def variant(self) -> str:
+        """Short name of the replay/exploration choice, used in folder names and reports."""
+        if self.replay == "erm" and self.explore == "an2n":
+            return "erm"
+        if self.replay == "uniform" and self.explore == "gaussian":
+            return "base"
+        return f"{self.replay}+{self.explore}"
+
+    def run_dir(self) -> Path:
+        if self.out is not None:
+            return Path(self.out)
+        env = self.env.replace(":", "_").replace("/", "_")
+        return Path("runs") / f"{self.algo}-{self.variant}-{env}-s{self.seed}"
+
+
+def _check(ok: bool, flag: str, why: str) -> None:
+    if not ok:
+        raise ConfigError(f"--{flag.replace('_', '-')} {why}")
+
+
+def validate(cfg: RunConfig) -> None:
+    """Refuse bad values up front, before anything is written."""
+    c = cfg
+    _check(c.total_steps > 0, "total_steps", f"must be a positive integer, got {c.total_steps}")
+    _check(c.batch_size > 0, "batch_size", f"must be a positive integer, got {c.batch_size}")
+    _check(c.warmup_steps >= 0, "warmup_steps", f"must be >= 0, got {c.warmup_steps}")
+    _check(c.buffer_size > 0, "buffer_size", f"must be a positive integer, got {c.buffer_size}")
+    _check(c.eval_every > 0, "eval_every", f"must be a positive integer, got {c.eval_every}")
+    _check(c.eval_episodes > 0, "eval_episodes", f"must be a positive integer, got {c.eval_episodes}")
+    _check(c.log_every > 0, "log_every", f"must be a positive integer, got {c.log_every}")
+    _check(c.update_every > 0, "update_every", f"must be a positive integer, got {c.update_every}")
+    _check(len(c.hidden_sizes) > 0 and all(h > 0 for h in c.hidden_sizes), "hidden_sizes",
+           f"needs one or more positive widths, got {list(c.hidden_sizes)}")
+    _check(c.lr > 0 and math.isfinite(c.lr), "lr", f"must be a positive number, got {c.lr}")
+    _check(0.0 <= c.gamma <= 1.0, "gamma", f"must be in [0, 1], got {c.gamma}")
+    _check(0.0 < c.tau <= 1.0, "tau", f"must be in (0, 1], got {c.tau}")
+    _check(c.expl_noise >= 0, "expl_noise", f"must be >= 0, got {c.expl_noise}")
+    _check(c.max_episode_steps is None or c.max_episode_steps > 0, "max_episode_steps",
+           f"must be a positive integer, got {c.max_episode_steps}")
+    _check(c.td3.policy_delay > 0, "td3.policy_delay", f"must be >= 1, got {c.td3.policy_delay}")
+    _check(c.td3.target_noise >= 0 and c.td3.noise_clip >= 0, "td3.target_noise",
+           "and --td3.noise-clip must be >= 0")
+    _check(c.sac.alpha is None or c.sac.alpha >= 0, "sac.alpha", f"must be >= 0, got {c.sac.alpha}")
+    _check(c.sac.init_alpha > 0, "sac.init_alpha", f"must be > 0, got {c.sac.init_alpha}")
+    _check(c.sac.log_std_min < c.sac.log_std_max, "sac.log_std_min",
+           "must be below --sac.log-std-max")
+    _validate_method(c)
+
+
+def _validate_method(c: RunConfig) -> None:
+    a, e = c.an2n, c.erm
+    _check(not (c.replay == "erm" and c.explore != "an2n"), "replay",
+           "erm needs --explore an2n: without AN2N no transition is key (use --erm for both)")
+    _check(a.n_small >= 0 and a.n_big >= 0, "an2n.n_small", "and --an2n.n-big must be >= 0")
+    _check(a.sac_key_scale > 0 and a.sac_nonkey_scale > 0, "an2n.sac_key_scale",
+           "and --an2n.sac-nonkey-scale must be > 0")
+    _check(a.k_dilemma > 0, "an2n.k_dilemma", f"must be a positive integer, got {a.k_dilemma}")
+    _check(a.dilemma_capacity > 0, "an2n.dilemma_capacity",
+           f"must be a positive integer, got {a.dilemma_capacity}")
+    _check(-1.0 <= a.tau_sim <= 1.0, "an2n.tau_sim", f"must be in [-1, 1], got {a.tau_sim}")
+    _check(a.quantile_window >= 100, "an2n.quantile_window",
+           f"must be >= 100, got {a.quantile_window}")
+    _check(a.target_fraction is None or 0.0 < a.target_fraction < 1.0, "an2n.target_fraction",
+           f"must be in (0, 1), got {a.target_fraction}")
+    _check(e.key_capacity > 0 and e.non_capacity > 0, "erm.key_capacity",
+           "and --erm.non-capacity must be positive")
+    _check(0.0 <= e.prt_start <= 1.0 and 0.0 <= e.prt_end <= 1.0, "erm.prt_start",
+           "and --erm.prt-end must be in [0, 1]")
+    _check(e.k_t_coef >= 0, "erm.k_t_coef", f"must be >= 0, got {e.k_t_coef}")
+    _check(e.min_key_size >= 1, "erm.min_key_size", f"must be >= 1, got {e.min_key_size}")
+
+
+def to_dict(cfg: RunConfig) -> dict[str, Any]:
+    d = dataclasses.asdict(cfg)
+    d["out"] = None if cfg.out is None else str(cfg.out)
+    d["hidden_sizes"] = list(cfg.hidden_sizes)
+    return d
+
+
+def from_dict(d: dict[str, Any]) -> RunConfig:
+    """Inverse of `to_dict` (config.json -> RunConfig); unknown keys are an error."""
+    d = dict(d)
+    nested = {"td3": TD3Config, "sac": SACConfig, "erm": ERMConfig, "an2n": AN2NConfig}
+    kw: dict[str, Any] = {k: cls(**d.pop(k, {})) for k, cls in nested.items()}
+    if d.get("out") is not None:
+        d["out"] = Path(d["out"])
+    if "hidden_sizes" in d:
+        d["hidden_sizes"] = tuple(d["hidden_sizes"])
+    return RunConfig(**d, **kw)

@@ -1,0 +1,124 @@
+"""Exploration that sees the observation: baseline noise, and AN2N (spec sections 3.3-3.6).
+
+An explorer maps (obs, loc, scale, rng, progress) to (action, is_key). `loc, scale` come from the
+agent's `behaviour`: DDPG/TD3 give (mu(s), 0), SAC gives its pre-tanh mean and std. Actions are in
+[-1, 1], so max_action = 1. All noise comes from the numpy generator passed in, and every call
+draws the same amount of it whatever the key flag, so runs stay reproducible.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ermrl.config import AN2NConfig, ERMConfig
+from ermrl.dilemma import DilemmaMemory, Episode, QFn, ValueFn, select_dilemma_states
+
+
+class GaussianNoise:
+    """DDPG/TD3 baseline: a = clip(mu + N(0, std^2), -1, 1)."""
+
+    def __init__(self, std: float) -> None:
+        self.std = std
+
+    def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
+        return np.clip(loc + self.std * rng.standard_normal(loc.shape), -1.0, 1.0), False
+
+
+class PolicySample:
+    """SAC baseline: a = tanh(mean + std * xi)."""
+
+    def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
+        return np.tanh(loc + scale * rng.standard_normal(loc.shape)), False
+
+
+class RunningMean:
+    """Mean of the observations seen so far (for the optional centred similarity)."""
+
+    def __init__(self, dim: int) -> None:
+        self.mean, self.n = np.zeros(dim), 0
+
+    def update(self, x: np.ndarray) -> None:
+        self.n += 1
+        self.mean += (x - self.mean) / self.n
+
+
+class KeyGate:
+    """Threshold gate sim >= tau, or quantile gate: sim in the top f of the recent window."""
+
+    def __init__(self, cfg: AN2NConfig, erm: ERMConfig) -> None:
+        self.cfg, self.erm = cfg, erm
+        self.window = np.zeros(cfg.quantile_window)
+        self.filled, self.ptr = 0, 0
+
+    def fraction(self, progress: float) -> float:
+        if self.cfg.target_fraction is not None:
+            return self.cfg.target_fraction
+        return self.erm.prt_start + (self.erm.prt_end - self.erm.prt_start) * progress  # Prt_t
+
+    def __call__(self, sim: float, progress: float) -> bool:
+        if not np.isfinite(sim):  # empty memory: nothing is key
+            return False
+        if self.cfg.gate == "threshold":
+            return sim >= self.cfg.tau_sim
+        # Compare against the window of earlier similarities, then add this one.
+        key = False
+        if self.filled >= 100:
+            q = np.quantile(self.window[: self.filled], 1.0 - self.fraction(progress))
+            key = bool(sim >= q)
+        self.window[self.ptr] = sim
+        self.ptr = (self.ptr + 1) % len(self.window)
+        self.filled = min(self.filled + 1, len(self.window))
+        return key
+
+
+class AN2N:
+    """Add Noise to Noise: explore more in states similar to remembered dilemma states."""
+
+    def __init__(self, cfg: AN2NConfig, erm: ERMConfig, obs_dim: int, stochastic: bool,
+                 gamma: float) -> None:
+        self.cfg, self.stochastic, self.gamma = cfg, stochastic, gamma
+        self.memory = DilemmaMemory(cfg.dilemma_capacity, obs_dim)
+        self.gate = KeyGate(cfg, erm)
+        self.obs_mean = RunningMean(obs_dim) if cfg.center else None
+        self.last_sim = -np.inf
+
+    def _center(self, x: np.ndarray) -> np.ndarray:
+        return x if self.obs_mean is None else x - self.obs_mean.mean
+
+    def similarity(self, obs: np.ndarray) -> float:
+        return self.memory.similarity(self._center(obs))
+
+    def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
+        if self.obs_mean is not None:
+            self.obs_mean.update(obs)
+        self.last_sim = self.similarity(obs)
+        key = self.gate(self.last_sim, progress)
+        c = self.cfg
+        if self.stochastic:  # SAC: scale the behaviour std (spec 3.5)
+            k = c.sac_key_scale if key else c.sac_nonkey_scale
+            k = np.sqrt(k) if c.sac_scale_target == "variance" else k
+            return np.tanh(loc + k * scale * rng.standard_normal(loc.shape)), key
+        small = c.n_small * rng.standard_normal(loc.shape)  # spec 3.4: big noise on small noise
+        big = c.n_big * rng.standard_normal(loc.shape)
+        if not key:
+            noise = small
+        else:
+            noise = small + big if c.noise_combine == "add" else big
+        return np.clip(loc + noise, -1.0, 1.0), key
+
+    def observe_evaluation(self, episodes: Sequence[Episode], value: ValueFn | None,
+                           q: QFn | None) -> None:
+        """Append this round's lowest-scored states to the dilemma memory (spec 3.1)."""
+        c = self.cfg
+        states = select_dilemma_states(episodes, c.k_dilemma, c.score, self.gamma, value, q,
+                                       c.pool)
+        self.memory.add(self._center(states))
+
+
+def make_explorer(explore: str, an2n: AN2NConfig, erm: ERMConfig, expl_noise: float,
+                  obs_dim: int, stochastic: bool, gamma: float):  # type: ignore[no-untyped-def]
+    if explore == "an2n":
+        return AN2N(an2n, erm, obs_dim, stochastic, gamma)
+    return PolicySample() if stochastic else GaussianNoise(expl_noise)

@@ -1,0 +1,104 @@
+"""The run-folder format: what a run writes and what `report` reads. No JAX here.
+
+    config.json   the resolved RunConfig plus package versions
+    eval.csv      step, mean_return, std_return, mean_length, return_0..return_{K-1}
+    train.csv     step, episodes, steps_per_sec, losses and diagnostics, every log_every steps
+    policy.safetensors   the final actor (see policy.py)
+    DONE          written last
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+from ermrl.errors import RunDirError
+from ermrl.policy import write_bytes_atomic
+
+CONFIG, EVAL, TRAIN, DONE = "config.json", "eval.csv", "train.csv", "DONE"
+PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
+
+
+def versions() -> dict[str, str]:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def check_run_dir(path: Path, overwrite: bool) -> None:
+    """Refuse a folder that already holds a run (unless overwrite) or holds anything else."""
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise RunDirError(f"--out '{path}' is a file; give a folder for the run")
+    if (path / CONFIG).exists():
+        if not overwrite:
+            raise RunDirError(f"'{path}' already holds a run; pass --overwrite to replace it or "
+                              "choose another --out")
+    elif any(path.iterdir()):
+        raise RunDirError(f"--out '{path}' is not empty and holds no ermrl run; choose an empty "
+                          "or new folder")
+
+
+def create_run_dir(path: Path, overwrite: bool) -> None:
+    check_run_dir(path, overwrite)
+    if path.exists() and overwrite:
+        shutil.rmtree(path)
+    path.mkdir(parents=True, exist_ok=True)
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def mark_done(run_dir: Path) -> None:
+    write_bytes_atomic(run_dir / DONE, b"done\n")
+
+
+def is_done(run_dir: Path) -> bool:
+    return (run_dir / DONE).is_file()
+
+
+class CsvLog:
+    """Append-only CSV with a fixed header; each row is flushed so a crash loses at most one."""
+
+    def __init__(self, path: Path, columns: list[str]) -> None:
+        self.columns = columns
+        self.file = path.open("a", newline="")
+        self.writer = csv.DictWriter(self.file, columns, extrasaction="ignore")
+        if self.file.tell() == 0:
+            self.writer.writeheader()
+
+    def row(self, values: dict[str, Any]) -> None:
+        self.writer.writerow({k: _fmt(v) for k, v in values.items()})
+        self.file.flush()
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def _fmt(v: Any) -> Any:
+    return repr(float(v)) if isinstance(v, float) else v
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / CONFIG
+    if not path.is_file():
+        raise RunDirError(f"'{run_dir}' is not an ermrl run folder (no {CONFIG})")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise RunDirError(f"'{path}' is corrupt ({e}); the run cannot be read") from None
