@@ -1,0 +1,122 @@
+"""End-to-end: `ermrl train` and `ermrl evaluate` as a user runs them, and every bad input."""
+
+import csv
+
+import pytest
+
+from ermrl import load_policy
+from ermrl.cli import main
+from helpers import ermrl, snapshot
+
+SMOKE = ["--total-steps", "300", "--warmup-steps", "100", "--eval-every", "150",
+         "--eval-episodes", "1", "--hidden-sizes", "16", "16", "--log-every", "100"]
+
+
+def test_train_then_evaluate_on_halfcheetah(tmp_path):
+    out = tmp_path / "run"
+    p = ermrl("train", "--algo", "td3", "--env", "HalfCheetah-v5", "--out", str(out), *SMOKE,
+              cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "done:" in p.stdout
+    for name in ("config.json", "eval.csv", "train.csv", "policy.safetensors", "DONE"):
+        assert (out / name).is_file(), name
+    rows = list(csv.DictReader((out / "eval.csv").open()))
+    assert [int(r["step"]) for r in rows] == [0, 150, 300]
+    assert {"step", "mean_return", "std_return", "return_0"} <= set(rows[0])
+    train = list(csv.DictReader((out / "train.csv").open()))
+    assert [int(r["step"]) for r in train] == [100, 200, 300]
+    assert float(train[-1]["critic_loss"]) >= 0 and float(train[-1]["steps_per_sec"]) > 0
+    # MuJoCo's settotalmass warning stays out of the user's way and out of the folder
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    assert "settotalmass" not in p.stderr
+    p = ermrl("evaluate", str(out), "--episodes", "2", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    assert "2 episodes: return" in p.stdout
+    policy = load_policy(out)
+    assert policy([0.0] * 17).shape == (6,)
+
+
+def run_main(capsys, *args):
+    code = main(list(args))
+    err = capsys.readouterr().err
+    return code, err
+
+
+def good_run(tmp_path):
+    out = tmp_path / "good"
+    assert main(["train", "--env", "Pendulum-v1", "--out", str(out), *SMOKE,
+                 "--no-progress"]) == 0
+    return out
+
+
+BAD = [
+    (["--env", "NoSuchEnv-v0"], "unknown environment 'NoSuchEnv-v0'"),
+    (["--env", "CartPole-v1"], "Discrete action space"),
+    (["--env", "nosuchmodule:Thing"], "cannot import module 'nosuchmodule'"),
+    (["--total-steps", "0"], "--total-steps must be a positive integer"),
+    (["--total-steps", "-5"], "--total-steps must be a positive integer"),
+    (["--batch-size", "0"], "--batch-size must be a positive integer"),
+    (["--total-steps", "ten"], "Error parsing --total-steps"),
+    (["--algo", "ppo"], "invalid choice 'ppo'"),
+    (["--bogus-flag", "1"], "Unrecognized options: --bogus-flag"),
+    (["--replay", "erm"], "erm needs --explore an2n"),
+    (["--gamma", "1.5"], "--gamma must be in [0, 1]"),
+    (["--hidden-sizes", "0"], "--hidden-sizes needs one or more positive widths"),
+    (["--eval-episodes", "0"], "--eval-episodes must be a positive integer"),
+]
+
+
+@pytest.mark.parametrize("args,message", BAD)
+def test_bad_input_is_one_line_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "run"
+    code, err = run_main(capsys, "train", "--env", "Pendulum-v1", "--out", str(out), *args)
+    assert code == 2
+    assert message in err
+    assert err.count("\n") == 1 and err.startswith("ermrl train: error:")
+    assert not out.exists()
+
+
+def test_existing_run_is_refused_and_left_untouched(tmp_path, capsys):
+    out = good_run(tmp_path)
+    before = snapshot(out)
+    code, err = run_main(capsys, "train", "--env", "Pendulum-v1", "--out", str(out), *SMOKE)
+    assert code == 2 and "already holds a run; pass --overwrite" in err
+    assert snapshot(out) == before
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("mine")
+    code, err = run_main(capsys, "train", "--out", str(tmp_path / "other"), "--overwrite")
+    assert code == 2 and "not empty and holds no ermrl run" in err
+    assert (tmp_path / "other" / "notes.txt").read_text() == "mine"
+
+
+def test_overwrite_replaces_a_run(tmp_path, capsys):
+    out = good_run(tmp_path)
+    assert main(["train", "--env", "Pendulum-v1", "--out", str(out), *SMOKE, "--overwrite",
+                 "--seed", "3"]) == 0
+    assert '"seed": 3' in (out / "config.json").read_text()
+
+
+def test_evaluate_bad_inputs(tmp_path, capsys):
+    code, err = run_main(capsys, "evaluate", str(tmp_path / "missing"))
+    assert code == 2 and "not an ermrl run folder" in err
+    out = good_run(tmp_path)
+    (out / "policy.safetensors").write_bytes(b"\x00garbage")
+    code, err = run_main(capsys, "evaluate", str(out))
+    assert code == 2 and "not a readable ermrl policy" in err and err.count("\n") == 1
+    code, err = run_main(capsys, "evaluate", str(out), "--episodes", "0")
+    assert code == 2 and "--episodes must be a positive integer" in err
+
+
+def test_unknown_command_and_help(capsys):
+    assert main(["fly"]) == 2
+    assert "unknown command 'fly'" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
+        main(["train", "--help"])
+    assert e.value.code == 0
+    assert "--warmup-steps" in capsys.readouterr().out
+
+
+def test_real_process_prints_no_traceback(tmp_path):
+    p = ermrl("train", "--env", "CartPole-v1", "--out", str(tmp_path / "x"))
+    assert p.returncode == 2 and "Traceback" not in p.stderr
+    assert p.stderr.strip().count("\n") == 0

@@ -1,0 +1,91 @@
+"""The training loop: routing of key transitions (spec 11.9), the evaluation protocol (11.10),
+ERM end to end on Hopper, and determinism (11.4)."""
+
+import csv
+
+import numpy as np
+import pytest
+
+from ermrl import loop, results
+from ermrl.explore import AN2N
+from ermrl.replay import DualReplay
+from helpers import tiny
+
+
+def read(path):
+    return list(csv.DictReader(path.open()))
+
+
+def test_routing_warmup_and_eval_protocol(tmp_path, monkeypatch):
+    flags, adds, evals = [], [], []
+    real_call, real_add = AN2N.__call__, DualReplay.add
+    real_eval = loop.evaluate
+
+    def call(self, obs, loc, scale, rng, progress):
+        action, key = real_call(self, obs, loc, scale, rng, progress)
+        flags.append((len(self.memory), key))
+        return action, key
+
+    def add(self, *transition, key=False):
+        adds.append(key)
+        real_add(self, *transition, key=key)
+
+    def evaluate(env, policy, episodes):
+        evals.append(episodes)
+        return real_eval(env, policy, episodes)
+
+    monkeypatch.setattr(AN2N, "__call__", call)
+    monkeypatch.setattr(DualReplay, "add", add)
+    monkeypatch.setattr(loop, "evaluate", evaluate)
+    cfg = tiny(tmp_path / "r", algo="td3", env="Hopper-v5", replay="erm", explore="an2n",
+               total_steps=900, an2n=__import__("ermrl.config").config.AN2NConfig(tau_sim=0.5))
+    run = loop.run(cfg)
+    warm = cfg.warmup_steps
+    assert len(adds) == 900 and not any(adds[:warm])  # warm-up transitions are non-key
+    assert [k for _, k in flags] == adds[warm:]  # key iff the big noise was applied at s_t
+    assert all(not k for size, k in flags if size == 0)  # no key while the memory is empty
+    assert any(adds)
+    rows = read(run / results.EVAL)
+    assert [int(r["step"]) for r in rows] == [0, 300, 600, 900]
+    assert evals == [2, 2, 2, 2]
+
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_erm_smoke_on_hopper_generates_and_samples_key_transitions(tmp_path, algo):
+    cfg = tiny(tmp_path / algo, algo=algo, env="Hopper-v5", replay="erm", explore="an2n",
+               total_steps=2000, warmup_steps=500, eval_every=500, log_every=500)
+    rows = read(loop.run(cfg) / results.TRAIN)
+    after = rows[1:]  # the first row is pure warm-up
+    assert max(float(r["key_fraction_generated"]) for r in after) > 0
+    assert max(float(r["key_fraction_batch"]) for r in after) > 0
+    assert int(rows[-1]["key_buffer_size"]) > 0 and int(rows[-1]["dilemma_size"]) > 0
+    assert int(rows[-1]["key_buffer_size"]) + int(rows[-1]["non_key_buffer_size"]) == 2000
+
+
+@pytest.mark.parametrize("algo,extra", [("td3", dict(replay="erm", explore="an2n")),
+                                        ("sac", dict(replay="linear"))])
+def test_same_seed_gives_identical_results(tmp_path, algo, extra):
+    kw = dict(algo=algo, env="Hopper-v5", total_steps=1200, seed=7, **extra)
+    a = loop.run(tiny(tmp_path / "a", **kw))
+    b = loop.run(tiny(tmp_path / "b", **kw))
+    assert (a / "eval.csv").read_bytes() == (b / "eval.csv").read_bytes()
+    cols = [c for c in read(a / "train.csv")[0] if c != "steps_per_sec"]
+    ta, tb = read(a / "train.csv"), read(b / "train.csv")
+    assert [[r[c] for c in cols] for r in ta] == [[r[c] for c in cols] for r in tb]
+    c = loop.run(tiny(tmp_path / "c", **{**kw, "seed": 8}))
+    assert (a / "eval.csv").read_bytes() != (c / "eval.csv").read_bytes()
+
+
+def test_truncation_stores_final_observation_and_bootstraps(tmp_path):
+    cfg = tiny(tmp_path / "r", algo="td3", env="Pendulum-v1", total_steps=450, warmup_steps=450,
+               max_episode_steps=50)
+    r = loop.Run(cfg)
+    for t in range(cfg.total_steps):
+        r.env_step(t)
+    s = r.replay.storage
+    assert s.terminated.sum() == 0  # Pendulum never terminates: every end is a truncation
+    # at each episode boundary next_obs is the real final observation, not the reset one
+    last = s.gather(np.array([len(s) - 1 - 49]))  # rank of the 50th transition (end of ep 1)
+    nxt = s.gather(np.array([len(s) - 1 - 50]))  # first transition of episode 2
+    assert not np.allclose(last.next_obs, nxt.obs)
+    r.close()
