@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import itertools
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -41,7 +42,7 @@ def run_one(args: tuple[str, str, int, int, str]) -> Path:
 def windows(run_dir: Path, edges: list[int]) -> list[float]:
     rows = list(csv.DictReader((run_dir / "train.csv").open()))
     out = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
+    for lo, hi in itertools.pairwise(edges):
         vals = [float(r["key_fraction_generated"]) for r in rows if lo < int(r["step"]) <= hi]
         out.append(sum(vals) / max(len(vals), 1))
     return out
@@ -62,7 +63,7 @@ def main() -> int:
         dirs = list(pool.map(run_one, jobs))
     warm = 10_000
     edges = [warm] + [warm + (a.steps - warm) * i // 4 for i in range(1, 5)]
-    head = " | ".join(f"{lo // 1000}k-{hi // 1000}k" for lo, hi in zip(edges[:-1], edges[1:]))
+    head = " | ".join(f"{lo // 1000}k-{hi // 1000}k" for lo, hi in itertools.pairwise(edges))
     print(f"| env | gate | {head} | final eval return |")
     print("|---|---|" + "---|" * (len(edges) - 1) + "---|")
     for (env, gate, *_), d in zip(jobs, dirs):

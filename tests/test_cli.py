@@ -1,6 +1,8 @@
 """End-to-end: `ermrl train` and `ermrl evaluate` as a user runs them, and every bad input."""
 
 import csv
+import subprocess
+import sys
 
 import pytest
 
@@ -34,6 +36,10 @@ def test_train_then_evaluate_on_halfcheetah(tmp_path):
     assert "2 episodes: return" in p.stdout
     policy = load_policy(out)
     assert policy([0.0] * 17).shape == (6,)
+    # deployment needs numpy alone: loading and calling the policy imports no JAX
+    code = (f"import sys, ermrl; p = ermrl.load_policy({str(out)!r}); p([0.0] * 17); "
+            "assert 'jax' not in sys.modules and 'flax' not in sys.modules")
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
 
 
 def run_main(capsys, *args):

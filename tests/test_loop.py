@@ -53,13 +53,13 @@ def test_routing_warmup_and_eval_protocol(tmp_path, monkeypatch):
 @pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
 def test_erm_smoke_on_hopper_generates_and_samples_key_transitions(tmp_path, algo):
     cfg = tiny(tmp_path / algo, algo=algo, env="Hopper-v5", replay="erm", explore="an2n",
-               total_steps=2000, warmup_steps=500, eval_every=500, log_every=500)
+               total_steps=3000, warmup_steps=500, eval_every=500, log_every=500)
     rows = read(loop.run(cfg) / results.TRAIN)
     after = rows[1:]  # the first row is pure warm-up
     assert max(float(r["key_fraction_generated"]) for r in after) > 0
     assert max(float(r["key_fraction_batch"]) for r in after) > 0
     assert int(rows[-1]["key_buffer_size"]) > 0 and int(rows[-1]["dilemma_size"]) > 0
-    assert int(rows[-1]["key_buffer_size"]) + int(rows[-1]["non_key_buffer_size"]) == 2000
+    assert int(rows[-1]["key_buffer_size"]) + int(rows[-1]["non_key_buffer_size"]) == 3000
 
 
 @pytest.mark.parametrize("algo,extra", [("td3", dict(replay="erm", explore="an2n")),

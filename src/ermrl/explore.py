@@ -45,12 +45,19 @@ class RunningMean:
 
 
 class KeyGate:
-    """Threshold gate sim >= tau, or quantile gate: sim in the top f of the recent window."""
+    """Threshold gate sim >= tau, or quantile gate: sim in the top f of the recent window.
+
+    The quantile gate ranks against the window of earlier similarities (then adds the new one),
+    needs 100 of them before it can fire, and recomputes the quantile every `REFRESH` steps: an
+    exact quantile of 10,000 values costs ~0.2 ms, more than the rest of AN2N per step.
+    """
+
+    REFRESH = 100
 
     def __init__(self, cfg: AN2NConfig, erm: ERMConfig) -> None:
         self.cfg, self.erm = cfg, erm
         self.window = np.zeros(cfg.quantile_window)
-        self.filled, self.ptr = 0, 0
+        self.filled, self.ptr, self.since, self.q = 0, 0, 0, np.inf
 
     def fraction(self, progress: float) -> float:
         if self.cfg.target_fraction is not None:
@@ -62,14 +69,14 @@ class KeyGate:
             return False
         if self.cfg.gate == "threshold":
             return sim >= self.cfg.tau_sim
-        # Compare against the window of earlier similarities, then add this one.
-        key = False
-        if self.filled >= 100:
-            q = np.quantile(self.window[: self.filled], 1.0 - self.fraction(progress))
-            key = bool(sim >= q)
+        if self.filled >= 100 and (self.since >= self.REFRESH or not np.isfinite(self.q)):
+            self.q = np.quantile(self.window[: self.filled], 1.0 - self.fraction(progress))
+            self.since = 0
+        key = bool(sim >= self.q)
         self.window[self.ptr] = sim
         self.ptr = (self.ptr + 1) % len(self.window)
         self.filled = min(self.filled + 1, len(self.window))
+        self.since += 1
         return key
 
 
@@ -102,10 +109,7 @@ class AN2N:
             return np.tanh(loc + k * scale * rng.standard_normal(loc.shape)), key
         small = c.n_small * rng.standard_normal(loc.shape)  # spec 3.4: big noise on small noise
         big = c.n_big * rng.standard_normal(loc.shape)
-        if not key:
-            noise = small
-        else:
-            noise = small + big if c.noise_combine == "add" else big
+        noise = big if key and c.noise_combine == "replace" else small + big * key
         return np.clip(loc + noise, -1.0, 1.0), key
 
     def observe_evaluation(self, episodes: Sequence[Episode], value: ValueFn | None,

@@ -59,7 +59,6 @@ class Run:
         self.state = self.agent.init(jax.random.PRNGKey(cfg.seed))
         self.obs, _ = self.env.reset(seed=cfg.seed)
         self.eval_env.reset(seed=cfg.seed + 100)
-        self.env.action_space.seed(cfg.seed)
         info = {"config": to_dict(cfg), "versions": results.versions(),
                 "env": {"obs_dim": obs_dim, "act_dim": self.act_dim}}
         results.write_json_atomic(self.run_dir / results.CONFIG, info)

@@ -63,7 +63,7 @@ def test_return_to_go_recursion_and_bootstrap():
 
 
 def test_truncation_bootstraps_termination_does_not():
-    value = lambda s: np.full(len(s), 100.0)  # noqa: E731
+    value = lambda s: np.full(len(s), 100.0)
     trunc = episode([1.0, 1.0], terminated=False, truncated=True)
     term = episode([1.0, 1.0], terminated=True, truncated=False)
     from ermrl.dilemma import score_episode

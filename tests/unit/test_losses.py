@@ -108,7 +108,7 @@ def test_tanh_log_prob_matches_finite_difference_of_the_cdf():
     u = mean + np.exp(log_std) * rng.normal(size=200)
     u = np.clip(u, -3, 3)
     a, h = np.tanh(u), 1e-6
-    cdf = lambda x: stats.norm.cdf((np.arctanh(x) - mean) / np.exp(log_std))  # noqa: E731
+    cdf = lambda x: stats.norm.cdf((np.arctanh(x) - mean) / np.exp(log_std))
     ref = np.log((cdf(np.minimum(a + h, 1 - 1e-15)) - cdf(a - h)) / (2 * h))
     got = squashed_log_prob(jnp.array(u[:, None]), jnp.array(mean[:, None]),
                             jnp.array(log_std[:, None]))

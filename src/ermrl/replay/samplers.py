@@ -5,7 +5,7 @@ Each is a pure function over ranks, so wrap-around never reaches it (spec sectio
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

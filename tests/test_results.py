@@ -1,0 +1,44 @@
+"""Run-folder contents: the resolved config round-trips, the exported policy matches the JAX one."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ermrl import load_policy, loop
+from ermrl.config import AN2NConfig, RunConfig, from_dict, to_dict
+from helpers import tiny
+
+
+def test_config_round_trips_through_json():
+    cfg = RunConfig(algo="sac", env="Hopper-v5", replay="erm", explore="an2n",
+                    hidden_sizes=(64, 32), an2n=AN2NConfig(tau_sim=0.9, gate="quantile"))
+    assert from_dict(json.loads(json.dumps(to_dict(cfg)))) == cfg
+
+
+@pytest.mark.parametrize("algo", ["td3", "sac"])
+def test_numpy_policy_matches_the_trained_actor(tmp_path, algo):
+    cfg = tiny(tmp_path / algo, algo=algo, env="Pendulum-v1", total_steps=400)
+    r = loop.Run(cfg)
+    for t in range(cfg.total_steps):
+        r.env_step(t)
+        if t >= cfg.warmup_steps:
+            r.update(t)
+    r.finish()
+    saved = json.loads((r.run_dir / "config.json").read_text())
+    assert saved["config"]["an2n"]["tau_sim"] == cfg.an2n.tau_sim
+    assert set(saved["versions"]) >= {"ermrl", "jax", "flax", "optax", "gymnasium", "mujoco"}
+    policy = load_policy(r.run_dir)
+    obs = np.random.default_rng(0).standard_normal((32, 3)).astype(np.float32)
+    internal = np.asarray(r.agent.act(r.state, jnp.asarray(obs)))  # in [-1, 1]
+    np.testing.assert_allclose(policy(obs), 2.0 * internal, atol=1e-5)  # Pendulum: [-2, 2]
+    np.testing.assert_allclose(policy(obs[0]), 2.0 * internal[0], atol=1e-5)
+    assert jax.tree.leaves(r.agent.actor_params(r.state))
+
+
+def test_tensorboard_logging(tmp_path):
+    pytest.importorskip("tensorboardX")
+    run = loop.run(tiny(tmp_path / "tb", env="Pendulum-v1", total_steps=300, tensorboard=True))
+    assert any((run / "tb").iterdir())
