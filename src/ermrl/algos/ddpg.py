@@ -64,15 +64,20 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
                         soft_update(s.critic_target, pc, cfg.tau), actor_opt, critic_opt, s.key)
         return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}
 
-    def act(s: DDPGState, obs: jax.Array) -> jax.Array:
-        return actor.apply(s.actor, obs)
+    # The per-step functions take the actor's parameters only: dispatching a jitted call costs
+    # time per leaf of its arguments, and the full state has ~10x more leaves.
+    def act(pa: Any, obs: jax.Array) -> jax.Array:
+        return actor.apply(pa, obs)
 
-    def behaviour(s: DDPGState, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mu = actor.apply(s.actor, obs)
+    def behaviour(pa: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mu = actor.apply(pa, obs)
         return mu, jnp.zeros_like(mu)
 
-    def q(s: DDPGState, obs: jax.Array, action: jax.Array) -> jax.Array:
-        return critic.apply(s.critic, obs, action)[0]
+    def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(pc, obs, action)[0]
 
-    return Agent("ddpg", False, init, jax.jit(act), jax.jit(behaviour), jax.jit(update),
-                 jax.jit(q), lambda s: s.actor, ("critic_loss", "actor_loss", "q_mean"))
+    act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
+    return Agent("ddpg", False, init, lambda s, o: act_j(s.actor, o),
+                 lambda s, o: behaviour_j(s.actor, o), jax.jit(update),
+                 lambda s, o, a: q_j(s.critic, o, a), lambda s: s.actor,
+                 ("critic_loss", "actor_loss", "q_mean"))

@@ -99,16 +99,19 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(), "alpha": alpha,
                      "alpha_loss": lt, "entropy": -logp.mean()}
 
-    def act(s: SACState, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(actor.apply(s.actor, obs)[0])
+    # The per-step functions take the parameters they need only (dispatch cost is per leaf).
+    def act(pa: Any, obs: jax.Array) -> jax.Array:
+        return jnp.tanh(actor.apply(pa, obs)[0])
 
-    def behaviour(s: SACState, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mean, log_std = actor.apply(s.actor, obs)
+    def behaviour(pa: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mean, log_std = actor.apply(pa, obs)
         return mean, jnp.exp(log_std)
 
-    def q(s: SACState, obs: jax.Array, action: jax.Array) -> jax.Array:
-        return critic.apply(s.critic, obs, action).min(axis=0)
+    def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(pc, obs, action).min(axis=0)
 
     names = ("critic_loss", "actor_loss", "q_mean", "alpha", "alpha_loss", "entropy")
-    return Agent("sac", True, init, jax.jit(act), jax.jit(behaviour), jax.jit(update),
-                 jax.jit(q), lambda s: s.actor, names)
+    act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
+    return Agent("sac", True, init, lambda s, o: act_j(s.actor, o),
+                 lambda s, o: behaviour_j(s.actor, o), jax.jit(update),
+                 lambda s, o, a: q_j(s.critic, o, a), lambda s: s.actor, names)

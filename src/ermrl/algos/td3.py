@@ -85,15 +85,20 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         new = TD3State(pa, pc, at, ct, actor_opt, critic_opt, key, updates)
         return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}
 
-    def act(s: TD3State, obs: jax.Array) -> jax.Array:
-        return actor.apply(s.actor, obs)
+    # The per-step functions take the actor's parameters only: dispatching a jitted call costs
+    # time per leaf of its arguments, and the full state has ~10x more leaves.
+    def act(pa: Any, obs: jax.Array) -> jax.Array:
+        return actor.apply(pa, obs)
 
-    def behaviour(s: TD3State, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mu = actor.apply(s.actor, obs)
+    def behaviour(pa: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mu = actor.apply(pa, obs)
         return mu, jnp.zeros_like(mu)
 
-    def q(s: TD3State, obs: jax.Array, action: jax.Array) -> jax.Array:
-        return critic.apply(s.critic, obs, action).min(axis=0)
+    def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
+        return critic.apply(pc, obs, action).min(axis=0)
 
-    return Agent("td3", False, init, jax.jit(act), jax.jit(behaviour), jax.jit(update),
-                 jax.jit(q), lambda s: s.actor, ("critic_loss", "actor_loss", "q_mean"))
+    act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
+    return Agent("td3", False, init, lambda s, o: act_j(s.actor, o),
+                 lambda s, o: behaviour_j(s.actor, o), jax.jit(update),
+                 lambda s, o, a: q_j(s.critic, o, a), lambda s: s.actor,
+                 ("critic_loss", "actor_loss", "q_mean"))

@@ -1,0 +1,179 @@
+"""Training throughput: ermrl against Stable-Baselines3, side by side in one run.
+
+On HalfCheetah-v5 with the paper's hyperparameters (2x256, batch 100, lr 1e-3, one update per env
+step), one thread each, after a warm-up: env steps per second (env step + action + update) of SB3
+and of ermrl for SAC, TD3 and DDPG; of ermrl with --erm against ermrl uniform (dilemma memory of
+25,000 rows); and the time of one SAC update against the time of its matrix products alone (the
+floor). Blocks of steps alternate between the contenders so machine noise hits all alike.
+
+    python benchmarks/throughput.py            # ~10 minutes
+    python benchmarks/throughput.py --quick    # under 3 minutes
+
+Needs the bench extra (Stable-Baselines3, torch==2.13.0 CPU). Last line:
+RESULT sac=<ratio> td3=<ratio> ddpg=<ratio> erm_overhead=<fraction> floor_sac=<ratio>
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+sys.path.insert(0, str(Path(__file__).parent))
+
+from erm_overhead import fill_memory, make_run
+
+ENV = "HalfCheetah-v5"
+
+
+class SB3Runner:
+    def __init__(self, algo: str, warmup: int) -> None:
+        import numpy as np
+        import torch
+        from stable_baselines3 import DDPG, SAC, TD3
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        from ermrl.envs import make_env
+
+        torch.set_num_threads(1)
+        env = make_env(ENV, rescale=False)
+        n = env.action_space.shape[0]
+        kw = dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=warmup,
+                  batch_size=100, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1,
+                  policy_kwargs=dict(net_arch=[256, 256]), seed=0, device="cpu", verbose=0)
+        if algo == "sac":
+            self.model = SAC("MlpPolicy", env, **kw)
+        else:
+            noise = NormalActionNoise(np.zeros(n), 0.1 * np.ones(n))
+            cls = TD3 if algo == "td3" else DDPG
+            self.model = cls("MlpPolicy", env, action_noise=noise, **kw)
+        self.model.learn(warmup + 50)  # warm-up, then a few updates (not timed)
+
+    def steps(self, n: int) -> float:
+        start = time.perf_counter()
+        self.model.learn(n, reset_num_timesteps=False)
+        return time.perf_counter() - start
+
+
+class ErmrlRunner:
+    def __init__(self, algo: str, warmup: int, out: Path, erm: bool = False) -> None:
+        self.run, self.t = make_run(algo, erm, out, warmup), 0
+        for _ in range(warmup):
+            self.run.env_step(self.t)
+            self.t += 1
+        if erm:
+            fill_memory(self.run, 25_000)
+        self.steps(50)  # compile, not timed
+
+    def steps(self, n: int) -> float:
+        start, r = time.perf_counter(), self.run
+        for _ in range(n):
+            r.env_step(self.t)
+            r.update(self.t)
+            self.t += 1
+            if self.t % 1000 == 0:
+                r.log_train(self.t)  # the real loop's logging, included in the cost
+        return time.perf_counter() - start
+
+
+def race(runners: dict, blocks: int, block_steps: int) -> dict[str, float]:
+    secs = dict.fromkeys(runners, 0.0)
+    for _ in range(blocks):
+        for k, r in runners.items():
+            secs[k] += r.steps(block_steps)
+    return {k: blocks * block_steps / s for k, s in secs.items()}
+
+
+def sac_floor(repeats: int) -> tuple[float, float]:
+    """(ms of one ermrl SAC update, ms of the same update's matrix products alone)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from ermrl.algos import sac
+    from ermrl.config import RunConfig
+    from ermrl.types import Batch
+
+    B, d, a, h = 100, 17, 6, 256
+    agent = sac.make(RunConfig(algo="sac"), d, a)
+    state = agent.init(jax.random.PRNGKey(0))
+    rng = np.random.default_rng(0)
+    batch = Batch(*(x.astype(np.float32) for x in (
+        rng.standard_normal((B, d)), rng.uniform(-1, 1, (B, a)), rng.standard_normal(B),
+        rng.standard_normal((B, d)), np.zeros(B))))
+    # The matmuls of one update: actor 17-256-256-12, critics 23-256-256-1 (two of them).
+    fwd_actor = [(B, d, h), (B, h, h), (B, h, 2 * a)]
+    fwd_critic = [(B, d + a, h), (B, h, h), (B, h, 1)]
+    bwd = lambda layers, dx_first: (  # noqa: E731
+        [(k, m, n) for m, k, n in layers]  # dW = x^T @ dy
+        + [(m, n, k) for i, (m, k, n) in enumerate(layers) if i > 0 or dx_first])  # dx = dy @ W^T
+    shapes = (fwd_actor + 2 * fwd_critic  # target: actor on s', two target critics
+              + 2 * fwd_critic + 2 * bwd(fwd_critic, False)  # critic step
+              + fwd_actor + 2 * fwd_critic  # actor step forward
+              + 2 * [(m, n, k) for m, k, n in fwd_critic] + bwd(fwd_actor, False))  # backward
+    mats = [(jnp.ones((m, k)), jnp.ones((k, n))) for m, k, n in shapes]
+
+    @jax.jit
+    def products(mats):  # type: ignore[no-untyped-def]
+        return sum(jnp.sum(x @ w) for x, w in mats)
+
+    def best(f) -> float:  # type: ignore[no-untyped-def]
+        f()
+        out = []
+        for _ in range(repeats):
+            t = time.perf_counter()
+            for _ in range(100):
+                f()
+            out.append((time.perf_counter() - t) * 10)  # ms per call
+        return min(out)
+
+    holder = [state]
+
+    def one_update() -> None:
+        holder[0], m = agent.update(holder[0], batch)
+        jax.block_until_ready(m)
+
+    return best(one_update), best(lambda: jax.block_until_ready(products(mats)))
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (< 3 minutes)")
+    a = p.parse_args()
+    blocks, block_steps, warmup = (3, 200, 1000) if a.quick else (8, 500, 2000)
+    ratios, rows = {}, []
+    with tempfile.TemporaryDirectory() as tmp:
+        for algo in ("sac", "td3", "ddpg"):
+            runners = {"sb3": SB3Runner(algo, warmup),
+                       "ermrl": ErmrlRunner(algo, warmup, Path(tmp) / algo)}
+            if algo == "sac":
+                runners["ermrl_erm"] = ErmrlRunner(algo, warmup, Path(tmp) / "erm", erm=True)
+            sps = race(runners, blocks, block_steps)
+            ratios[algo] = sps["ermrl"] / sps["sb3"]
+            rows.append((algo, sps))
+            if "ermrl_erm" in sps:
+                ratios["erm_overhead"] = sps["ermrl"] / sps["ermrl_erm"] - 1.0
+            for r in runners.values():
+                if isinstance(r, ErmrlRunner):
+                    r.run.close()
+    update_ms, floor_ms = sac_floor(3 if a.quick else 7)
+    print(f"HalfCheetah-v5, 2x256, batch 100, one thread; {blocks} x {block_steps} steps each")
+    print(f"{'algo':>5} | {'SB3 steps/s':>11} | {'ermrl steps/s':>13} | {'ratio':>5} | "
+          f"{'ermrl --erm':>11}")
+    for algo, sps in rows:
+        erm = f"{sps['ermrl_erm']:>11.0f}" if "ermrl_erm" in sps else f"{'':>11}"
+        print(f"{algo:>5} | {sps['sb3']:>11.0f} | {sps['ermrl']:>13.0f} | "
+              f"{sps['ermrl'] / sps['sb3']:>4.2f}x | {erm}")
+    print(f"SAC update {update_ms:.2f} ms, its matrix products alone {floor_ms:.2f} ms "
+          f"({update_ms / floor_ms:.2f}x the floor)")
+    print(f"RESULT sac={ratios['sac']:.2f} td3={ratios['td3']:.2f} ddpg={ratios['ddpg']:.2f} "
+          f"erm_overhead={ratios['erm_overhead']:.3f} floor_sac={update_ms / floor_ms:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
