@@ -30,8 +30,12 @@ def run_one(args: tuple[str, str, int, int, str]) -> Path:
     from ermrl.config import AN2NConfig, RunConfig
     from ermrl.results import is_done
 
-    an2n = AN2NConfig(gate="quantile") if gate == "quantile" else AN2NConfig(tau_sim=float(gate))
-    run_dir = Path(out) / f"{env}-{gate}-s{seed}"
+    if gate.startswith("quantile"):  # "quantile" follows Prt_t; "quantile:0.1" a fixed fraction
+        frac = float(gate.split(":")[1]) if ":" in gate else None
+        an2n = AN2NConfig(gate="quantile", target_fraction=frac)
+    else:
+        an2n = AN2NConfig(tau_sim=float(gate))
+    run_dir = Path(out) / f"{env}-{gate.replace(':', '_')}-s{seed}"
     if is_done(run_dir):
         return run_dir
     cfg = RunConfig(algo="td3", env=env, replay="erm", explore="an2n", an2n=an2n,

@@ -49,6 +49,9 @@ def steps(run, t0: int, n: int) -> float:  # type: ignore[no-untyped-def]
 
 
 def main() -> int:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")  # as loop.run does
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algos", nargs="+", default=["sac", "td3", "ddpg"])
     p.add_argument("--blocks", type=int, default=10)

@@ -144,6 +144,9 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (< 3 minutes)")
     a = p.parse_args()
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")  # as loop.run does
     blocks, block_steps, warmup = (3, 200, 1000) if a.quick else (8, 500, 2000)
     ratios, rows = {}, []
     with tempfile.TemporaryDirectory() as tmp:

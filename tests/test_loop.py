@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from ermrl import loop, results
+from ermrl.config import AN2NConfig
 from ermrl.explore import AN2N
 from ermrl.replay import DualReplay
 from helpers import tiny
@@ -38,7 +39,7 @@ def test_routing_warmup_and_eval_protocol(tmp_path, monkeypatch):
     monkeypatch.setattr(DualReplay, "add", add)
     monkeypatch.setattr(loop, "evaluate", evaluate)
     cfg = tiny(tmp_path / "r", algo="td3", env="Hopper-v5", replay="erm", explore="an2n",
-               total_steps=900, an2n=__import__("ermrl.config").config.AN2NConfig(tau_sim=0.5))
+               total_steps=900, an2n=AN2NConfig(gate="threshold", tau_sim=0.5))
     run = loop.run(cfg)
     warm = cfg.warmup_steps
     assert len(adds) == 900 and not any(adds[:warm])  # warm-up transitions are non-key

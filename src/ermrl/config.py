@@ -99,14 +99,15 @@ class AN2NConfig:
     """FIFO capacity of the dilemma memory, in states."""
     center: bool = False
     """Subtract a running observation mean before the cosine similarity."""
-    gate: Literal["threshold", "quantile"] = "threshold"
-    """Key if sim >= tau_sim ('threshold'), or if sim is in the top target_fraction ('quantile')."""
+    gate: Literal["threshold", "quantile"] = "quantile"
+    """Key if sim is in the top target_fraction of recent states ('quantile', the default chosen
+    by calibration, docs/an2n-calibration.md) or if sim >= tau_sim ('threshold', the spec's)."""
     tau_sim: float = 0.95
     """Cosine-similarity threshold of the threshold gate."""
     quantile_window: int = 10_000
     """Number of recent similarities the quantile gate ranks against."""
-    target_fraction: float | None = None
-    """Quantile gate: share of states to flag; unset follows the Prt_t schedule."""
+    target_fraction: float | None = 0.1
+    """Quantile gate: share of states to flag; unset (None) follows the Prt_t schedule."""
 
 
 @dataclass(frozen=True)

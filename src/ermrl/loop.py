@@ -13,6 +13,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from ermrl import results
 from ermrl.algos import make_agent
@@ -178,6 +179,13 @@ class Run:
 
 def run(cfg: RunConfig) -> Path:
     """Train one run end to end; returns the run folder."""
+    # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
+    # XLA computes on (ERM's similarity cost fell from ~8% to ~1-6% of a step with one thread).
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _run(cfg)
+
+
+def _run(cfg: RunConfig) -> Path:
     r = Run(cfg)
     T, warmup = cfg.total_steps, cfg.warmup_steps
     try:

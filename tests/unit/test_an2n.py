@@ -94,7 +94,7 @@ def test_selection_returns_exactly_the_k_lowest_with_stable_ties():
 
 
 def an2n(stochastic=False, **kw):
-    cfg = AN2NConfig(**kw)
+    cfg = AN2NConfig(**{"gate": "threshold", **kw})
     x = AN2N(cfg, ERMConfig(), D, stochastic=stochastic, gamma=0.99)
     return x
 
@@ -162,6 +162,7 @@ def test_quantile_gate_flags_the_target_fraction():
     assert not any(flags[:100])
     assert np.mean(flags[2000:]) == pytest.approx(0.2, abs=0.02)
     # unset target fraction follows Prt_t = 0.4 - 0.2 t/T
-    g2 = KeyGate(AN2NConfig(gate="quantile", quantile_window=2000), ERMConfig())
+    g2 = KeyGate(AN2NConfig(gate="quantile", target_fraction=None, quantile_window=2000),
+                 ERMConfig())
     flags = [g2(float(s), 0.0) for s in rng.random(10_000)]
     assert np.mean(flags[2000:]) == pytest.approx(0.4, abs=0.03)
