@@ -3,7 +3,9 @@
 import csv
 import subprocess
 import sys
+from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ermrl import load_policy
@@ -126,3 +128,14 @@ def test_real_process_prints_no_traceback(tmp_path):
     p = ermrl("train", "--env", "CartPole-v1", "--out", str(tmp_path / "x"))
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert p.stderr.strip().count("\n") == 0
+
+
+@pytest.mark.parametrize("env_id", ["custom_env:PointLine", "custom_env:PointLine-v0"])
+def test_user_env_by_class_or_registering_module(tmp_path, env_id, monkeypatch):
+    monkeypatch.syspath_prepend(str(Path(__file__).parent))
+    out = tmp_path / "run"
+    assert main(["train", "--env", env_id, "--out", str(out), *SMOKE, "--no-progress",
+                 "--max-episode-steps", "50"]) == 0
+    policy = load_policy(out)
+    a = policy(np.zeros((64, 2), np.float32))
+    assert a.shape == (64, 1) and a.min() >= 0.0 and a.max() <= 2.0  # the env's own [0, 2]

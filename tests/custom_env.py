@@ -1,0 +1,27 @@
+"""A user's own env, for the 'module:Class' and 'module:EnvId' forms of --env.
+
+A point on a line that should move to 0; actions in [0, 2] (asymmetric, so ermrl must rescale).
+Importing this module registers it as 'PointLine-v0'.
+"""
+
+import gymnasium as gym
+import numpy as np
+
+
+class PointLine(gym.Env):
+    observation_space = gym.spaces.Box(-10.0, 10.0, (2,), np.float32)
+    action_space = gym.spaces.Box(0.0, 2.0, (1,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x, self.t = float(self.np_random.uniform(-3, 3)), 0
+        return np.array([self.x, 0.0], np.float32), {}
+
+    def step(self, action):
+        self.x = float(np.clip(self.x + (float(action[0]) - 1.0), -10, 10))
+        self.t += 1
+        obs = np.array([self.x, self.t / 50], np.float32)
+        return obs, -abs(self.x), False, self.t >= 50, {}
+
+
+gym.register("PointLine-v0", entry_point=PointLine, max_episode_steps=50)
