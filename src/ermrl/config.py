@@ -112,7 +112,10 @@ class AN2NConfig:
 
 @dataclass(frozen=True)
 class RunConfig:
-    """One training run: `ermrl train` flags, `ermrl.train(RunConfig(...))` in Python."""
+    """One training run: `ermrl train` flags, `ermrl.train(RunConfig(...))` in Python.
+
+    --erm is shorthand for the paper's method: --replay erm --explore an2n.
+    """
 
     algo: Algo = "td3"
     """Learning algorithm."""
