@@ -67,9 +67,9 @@ def main() -> int:
                 for t in range(warmup):
                     r.env_step(t)
             fill_memory(runs["erm"], a.memory_rows)
-            t = warmup
-            secs = {k: steps(r, t, 50) * 0 for k, r in runs.items()}  # compile, not timed
-            t += 50
+            for r in runs.values():
+                steps(r, warmup, 50)  # compile, not timed
+            t, secs = warmup + 50, dict.fromkeys(runs, 0.0)
             for _ in range(a.blocks):
                 for k, r in runs.items():
                     secs[k] += steps(r, t, a.block_steps)

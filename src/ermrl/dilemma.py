@@ -77,7 +77,7 @@ class DilemmaMemory:
 
     The states are stored as the columns of a (dim, capacity) matrix: `s @ cols` then streams
     contiguous memory, about 3x faster than `rows @ s` for MuJoCo's short state vectors
-    (25,000 x 17 floats: ~70 us against ~225 us here).
+    (25,000 x 17 floats: 70 us against 225 us, measured side by side here).
     """
 
     def __init__(self, capacity: int, dim: int) -> None:

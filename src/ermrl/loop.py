@@ -180,7 +180,7 @@ class Run:
 def run(cfg: RunConfig) -> Path:
     """Train one run end to end; returns the run folder."""
     # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
-    # XLA computes on (ERM's similarity cost fell from ~8% to ~1-6% of a step with one thread).
+    # XLA computes on (docs/benchmarks.md, cost of ERM + AN2N).
     with threadpool_limits(limits=1, user_api="blas"):
         return _run(cfg)
 
