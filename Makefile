@@ -17,11 +17,11 @@ $(STAMP): pyproject.toml constraints.txt
 	rm -f $(VENV)/.installed-*
 	touch $@
 
-# The main job: for now one short training run with the paper's method, then a re-evaluation.
+# The main job: the quick preset of the paper's comparison (about 10 minutes on 2 cores; a second
+# `make demo` skips the finished runs), then its report (runs/quick/report/report.html).
 demo: $(STAMP)
-	$(BIN)/ermrl train --algo td3 --erm --env Pendulum-v1 --total-steps 15000 \
-	  --warmup-steps 1000 --eval-every 2500 --out runs/demo --overwrite
-	$(BIN)/ermrl evaluate runs/demo --episodes 10
+	$(BIN)/ermrl sweep --preset quick --out runs/quick
+	$(BIN)/ermrl report runs/quick --out runs/quick/report
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -n 2 -q

@@ -25,3 +25,12 @@ class PointLine(gym.Env):
 
 
 gym.register("PointLine-v0", entry_point=PointLine, max_episode_steps=50)
+
+
+class Exploding(PointLine):
+    """Raises on its 30th step: a run that fails, for the sweep's failure handling."""
+
+    def step(self, action):
+        if self.t >= 29:
+            raise RuntimeError("the env exploded on purpose")
+        return super().step(action)

@@ -25,6 +25,8 @@ USAGE = """usage: ermrl <command> [options]
 commands:
   train      train one run (DDPG, TD3 or SAC; --erm for the paper's method)
   evaluate   re-evaluate the saved policy of a run folder
+  sweep      run a grid of runs (--preset quick|paper or --file GRID.toml), locally or on Ray
+  report     tables, confidence intervals, curves and report.html from a folder of runs
 
 'ermrl <command> --help' lists every option of a command."""
 
@@ -112,8 +114,20 @@ def cmd_evaluate(args: Sequence[str]) -> int:
     return 0
 
 
-COMMANDS: dict[str, Callable[[Sequence[str]], int]] = {"train": cmd_train,
-                                                       "evaluate": cmd_evaluate}
+def cmd_sweep(args: Sequence[str]) -> int:
+    from ermrl.sweep import SweepArgs, run_sweep
+
+    return run_sweep(parse(SweepArgs, args, "ermrl sweep"))
+
+
+def cmd_report(args: Sequence[str]) -> int:
+    from ermrl.report import ReportArgs, make_report
+
+    return make_report(parse(ReportArgs, args, "ermrl report"))
+
+
+COMMANDS: dict[str, Callable[[Sequence[str]], int]] = {
+    "train": cmd_train, "evaluate": cmd_evaluate, "sweep": cmd_sweep, "report": cmd_report}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -134,6 +148,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ErmrlError as e:
         print(f"ermrl {name}: error: {e}", file=sys.stderr)
         return e.exit_code
+    except BrokenPipeError:  # `ermrl sweep --dry-run | head`
+        return 0
     except KeyboardInterrupt:
         print(f"ermrl {name}: interrupted", file=sys.stderr)
         return 130

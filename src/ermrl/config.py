@@ -14,9 +14,17 @@ from typing import Any, Literal
 
 from ermrl.errors import ConfigError
 
-Algo = Literal["ddpg", "td3", "sac"]
+Algo = Literal["ddpg", "td3", "sac", "random"]
 ReplayKind = Literal["uniform", "linear", "erm"]
 ExploreKind = Literal["gaussian", "an2n"]
+
+# Named (replay, explore) pairs: the variants of sweeps, folder names and report rows.
+VARIANTS: dict[str, tuple[str, str]] = {
+    "base": ("uniform", "gaussian"),
+    "erm": ("erm", "an2n"),
+    "linear": ("linear", "gaussian"),
+    "an2n": ("uniform", "an2n"),
+}
 
 
 @dataclass(frozen=True)
@@ -118,7 +126,7 @@ class RunConfig:
     """
 
     algo: Algo = "td3"
-    """Learning algorithm."""
+    """Learning algorithm; 'random' evaluates the uniform random policy (the paper's Random row)."""
     env: str = "HalfCheetah-v5"
     """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
     total_steps: int = 1_000_000
@@ -166,6 +174,9 @@ class RunConfig:
     """Also log to TensorBoard (needs the 'tensorboard' extra)."""
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
+    record_states: tuple[int, ...] = ()
+    """Save the evaluation states and their Q values at the first evaluation at or after each
+    of these steps (states/step_<t>.npz; the paper's Figure 1 diagnostic)."""
 
     td3: TD3Config = field(default_factory=TD3Config)
     sac: SACConfig = field(default_factory=SACConfig)
@@ -175,17 +186,22 @@ class RunConfig:
     @property
     def variant(self) -> str:
         """Short name of the replay/exploration choice, used in folder names and reports."""
-        if self.replay == "erm" and self.explore == "an2n":
-            return "erm"
-        if self.replay == "uniform" and self.explore == "gaussian":
-            return "base"
+        if self.algo == "random":
+            return "random"
+        for name, pair in VARIANTS.items():
+            if pair == (self.replay, self.explore):
+                return name
         return f"{self.replay}+{self.explore}"
 
-    def run_dir(self) -> Path:
-        if self.out is not None:
-            return Path(self.out)
+    @property
+    def name(self) -> str:
+        """<algo>-<variant>-<env>-s<seed> (just random-<env>-s<seed> for the random policy)."""
         env = self.env.replace(":", "_").replace("/", "_")
-        return Path("runs") / f"{self.algo}-{self.variant}-{env}-s{self.seed}"
+        head = "random" if self.algo == "random" else f"{self.algo}-{self.variant}"
+        return f"{head}-{env}-s{self.seed}"
+
+    def run_dir(self) -> Path:
+        return Path(self.out) if self.out is not None else Path("runs") / self.name
 
 
 def _check(ok: bool, flag: str, why: str) -> None:
@@ -219,6 +235,10 @@ def validate(cfg: RunConfig) -> None:
     _check(c.sac.init_alpha > 0, "sac.init_alpha", f"must be > 0, got {c.sac.init_alpha}")
     _check(c.sac.log_std_min < c.sac.log_std_max, "sac.log_std_min",
            "must be below --sac.log-std-max")
+    _check(all(s >= 0 for s in c.record_states), "record_states",
+           f"needs steps >= 0, got {list(c.record_states)}")
+    _check(c.algo != "random" or (c.replay, c.explore) == VARIANTS["base"], "algo",
+           "random acts uniformly at random: it takes no --replay, --explore or --erm")
     _validate_method(c)
 
 
@@ -249,6 +269,7 @@ def to_dict(cfg: RunConfig) -> dict[str, Any]:
     d = dataclasses.asdict(cfg)
     d["out"] = None if cfg.out is None else str(cfg.out)
     d["hidden_sizes"] = list(cfg.hidden_sizes)
+    d["record_states"] = list(cfg.record_states)
     return d
 
 
@@ -259,6 +280,7 @@ def from_dict(d: dict[str, Any]) -> RunConfig:
     kw: dict[str, Any] = {k: cls(**d.pop(k, {})) for k, cls in nested.items()}
     if d.get("out") is not None:
         d["out"] = Path(d["out"])
-    if "hidden_sizes" in d:
-        d["hidden_sizes"] = tuple(d["hidden_sizes"])
+    for k in ("hidden_sizes", "record_states"):
+        if k in d:
+            d[k] = tuple(d[k])
     return RunConfig(**d, **kw)

@@ -6,6 +6,7 @@ a submodule of the same name once imported.)
 
 from __future__ import annotations
 
+import io
 import time
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,7 @@ from ermrl.envs import action_bounds, env_dims, make_env
 from ermrl.errors import ConfigError
 from ermrl.evaluate import episode_returns, evaluate
 from ermrl.explore import AN2N, make_explorer
-from ermrl.policy import FILENAME, save_policy
+from ermrl.policy import FILENAME, save_policy, write_bytes_atomic
 from ermrl.progress import Progress
 from ermrl.replay import DualReplay, make_replay
 
@@ -60,19 +61,16 @@ class Run:
         self.state = self.agent.init(jax.random.PRNGKey(cfg.seed))
         self.obs, _ = self.env.reset(seed=cfg.seed)
         self.eval_env.reset(seed=cfg.seed + 100)
-        info = {"config": to_dict(cfg), "versions": results.versions(),
-                "env": {"obs_dim": obs_dim, "act_dim": self.act_dim}}
-        results.write_json_atomic(self.run_dir / results.CONFIG, info)
-        self.eval_log = results.CsvLog(self.run_dir / results.EVAL, self._eval_columns())
+        results.write_config(self.run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim,
+                             self.act_dim)
+        self.eval_log = results.CsvLog(self.run_dir / results.EVAL,
+                                       results.eval_columns(cfg.eval_episodes))
         self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns())
         self.tb = _tensorboard(cfg, self.run_dir)
         self.window: dict[str, Any] = {"metrics": [], "key_batch": [], "key_gen": 0, "sims": [],
                                        "returns": [], "t0": time.perf_counter(), "t_start": 0}
         self.episodes, self.ep_return, self.last_eval = 0, 0.0, float("nan")
-
-    def _eval_columns(self) -> list[str]:
-        per_episode = [f"return_{i}" for i in range(self.cfg.eval_episodes)]
-        return ["step", "mean_return", "std_return", "mean_length", *per_episode]
+        self.to_record = sorted(cfg.record_states)
 
     def _train_columns(self) -> list[str]:
         cols = ["step", "episodes", "episode_return", "steps_per_sec", *self.agent.metric_names]
@@ -87,14 +85,16 @@ class Run:
         agent, state = self.agent, self.state
         episodes = evaluate(self.eval_env, lambda o: np.asarray(agent.act(state, o)),
                             self.cfg.eval_episodes)
-        rets = episode_returns(episodes)
-        self.last_eval = float(rets.mean())
-        row = {"step": t, "mean_return": float(rets.mean()), "std_return": float(rets.std()),
-               "mean_length": float(np.mean([len(ep.rewards) for ep in episodes]))}
-        row.update({f"return_{i}": float(r) for i, r in enumerate(rets)})
+        row = results.eval_row(t, episode_returns(episodes), [len(ep.rewards) for ep in episodes])
+        self.last_eval = row["mean_return"]
         self.eval_log.row(row)
         if self.tb is not None:
             self.tb.add_scalar("eval/mean_return", row["mean_return"], t)
+        if self.to_record and self.to_record[0] <= t:
+            self.to_record = [s for s in self.to_record if s > t]
+            states = np.concatenate([ep.states for ep in episodes])
+            q = np.asarray(agent.q(state, states, agent.act(state, states)))
+            record_states(self.run_dir, t, states, q, episodes)
         if observe and isinstance(self.explorer, AN2N):
             def value(s: np.ndarray) -> np.ndarray:
                 return np.asarray(agent.q(state, s, agent.act(state, s)))
@@ -177,8 +177,41 @@ class Run:
             self.tb.close()
 
 
+def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
+                  episodes: list) -> None:
+    """states/step_<t>.npz: the evaluation states, Q(s, pi(s)) and each state's episode index."""
+    ep_index = np.concatenate([np.full(len(ep.rewards), i) for i, ep in enumerate(episodes)])
+    buf = io.BytesIO()
+    np.savez(buf, step=np.int64(t), states=states, q=q.astype(np.float32), episode=ep_index)
+    (run_dir / results.STATES).mkdir(exist_ok=True)
+    write_bytes_atomic(run_dir / results.STATES / f"step_{t}.npz", buf.getvalue())
+
+
+def run_random(cfg: RunConfig) -> Path:
+    """The paper's Random row: the uniform random policy, evaluated on the usual schedule.
+
+    Nothing learns, so no training steps are taken between evaluations."""
+    validate(cfg)
+    env = make_env(cfg.env, cfg.max_episode_steps)
+    run_dir = cfg.run_dir()
+    results.create_run_dir(run_dir, cfg.overwrite)
+    obs_dim, act_dim = env_dims(env)
+    results.write_config(run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim, act_dim)
+    rng = np.random.default_rng(cfg.seed)
+    env.reset(seed=cfg.seed + 100)
+    log = results.CsvLog(run_dir / results.EVAL, results.eval_columns(cfg.eval_episodes))
+    with log:
+        for t in [*range(0, cfg.total_steps, cfg.eval_every), cfg.total_steps]:
+            eps = evaluate(env, lambda o: rng.uniform(-1.0, 1.0, act_dim), cfg.eval_episodes)
+            log.row(results.eval_row(t, episode_returns(eps), [len(e.rewards) for e in eps]))
+    results.mark_done(run_dir)
+    return run_dir
+
+
 def run(cfg: RunConfig) -> Path:
     """Train one run end to end; returns the run folder."""
+    if cfg.algo == "random":
+        return run_random(cfg)
     # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
     # XLA computes on (docs/benchmarks.md, cost of ERM + AN2N).
     with threadpool_limits(limits=1, user_api="blas"):

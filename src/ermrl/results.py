@@ -4,6 +4,7 @@
     eval.csv      step, mean_return, std_return, mean_length, return_0..return_{K-1}
     train.csv     step, episodes, steps_per_sec, losses and diagnostics, every log_every steps
     policy.safetensors   the final actor (see policy.py)
+    states/step_<t>.npz  evaluation states and Q values (only with --record-states)
     DONE          written last
 """
 
@@ -19,7 +20,7 @@ from typing import Any
 from ermrl.errors import RunDirError
 from ermrl.policy import write_bytes_atomic
 
-CONFIG, EVAL, TRAIN, DONE = "config.json", "eval.csv", "train.csv", "DONE"
+CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
 PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
 
 
@@ -59,6 +60,25 @@ def write_json_atomic(path: Path, obj: Any) -> None:
     write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
+def write_config(run_dir: Path, config: dict[str, Any], name: str, variant: str, obs_dim: int,
+                 act_dim: int) -> None:
+    info = {"config": config, "name": name, "variant": variant, "versions": versions(),
+            "env": {"obs_dim": obs_dim, "act_dim": act_dim}}
+    write_json_atomic(run_dir / CONFIG, info)
+
+
+def eval_columns(episodes: int) -> list[str]:
+    return ["step", "mean_return", "std_return", "mean_length",
+            *(f"return_{i}" for i in range(episodes))]
+
+
+def eval_row(step: int, returns: Any, lengths: list[int]) -> dict[str, Any]:
+    row = {"step": step, "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+           "mean_length": float(sum(lengths) / len(lengths))}
+    row.update({f"return_{i}": float(r) for i, r in enumerate(returns)})
+    return row
+
+
 def mark_done(run_dir: Path) -> None:
     write_bytes_atomic(run_dir / DONE, b"done\n")
 
@@ -84,6 +104,12 @@ class CsvLog:
     def close(self) -> None:
         self.file.close()
 
+    def __enter__(self) -> CsvLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
 
 def _fmt(v: Any) -> Any:
     return repr(float(v)) if isinstance(v, float) else v
@@ -92,6 +118,25 @@ def _fmt(v: Any) -> Any:
 def read_csv(path: Path) -> list[dict[str, str]]:
     with path.open(newline="") as f:
         return list(csv.DictReader(f))
+
+
+def read_json(path: Path) -> Any:
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as e:
+        raise RunDirError(f"'{path}' is corrupt ({e}); delete it or restore it") from None
+
+
+def last_step(run_dir: Path) -> int:
+    """The step of the last train.csv row (0 if none): how far a running run has got."""
+    path = Path(run_dir) / TRAIN
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, path.stat().st_size - 4096))
+            lines = f.read().decode(errors="replace").strip().splitlines()
+        return int(lines[-1].split(",", 1)[0]) if len(lines) > 1 else 0
+    except (OSError, ValueError, IndexError):
+        return 0
 
 
 def read_config(run_dir: Path) -> dict[str, Any]:

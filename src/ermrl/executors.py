@@ -1,0 +1,168 @@
+"""Where a sweep's runs execute: a local pool of worker processes (default) or Ray tasks.
+
+Either way each run is one `python -m ermrl.worker` process limited to one thread, writing the
+usual run folder. A run that fails is reported with the last line it printed and the others go
+on. No JAX here.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ermrl import results
+from ermrl.config import RunConfig, to_dict
+from ermrl.errors import ConfigError
+
+WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
+ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+              "PYTHONUNBUFFERED": "1"}
+XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+@dataclass
+class Outcome:
+    name: str
+    ok: bool
+    seconds: float
+    error: str = ""
+    log: str = ""
+
+
+def child_env() -> dict[str, str]:
+    env = {**os.environ, **ONE_THREAD}
+    env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {XLA_ONE_THREAD}".strip()
+    return env
+
+
+def _last_line(log: Path) -> str:
+    try:
+        lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return ""
+    return lines[-1] if lines else ""
+
+
+def start_worker(config: dict[str, Any], name: str, work: Path) -> tuple[subprocess.Popen, Path]:
+    work.mkdir(parents=True, exist_ok=True)
+    spec, log = work / f"{name}.json", work / f"{name}.log"
+    results.write_json_atomic(spec, config)
+    with log.open("w") as f:
+        proc = subprocess.Popen([sys.executable, "-m", "ermrl.worker", str(spec)], stdout=f,
+                                stderr=subprocess.STDOUT, env=child_env())
+    return proc, log
+
+
+def _outcome(name: str, rc: int, t0: float, log: Path) -> Outcome:
+    error = "" if rc == 0 else (_last_line(log) or f"exit code {rc}")
+    if rc < 0:
+        error = f"killed by signal {-rc}"
+    return Outcome(name, rc == 0, time.perf_counter() - t0, error, str(log))
+
+
+Tick = Callable[[list[RunConfig]], None]
+Done = Callable[[Outcome], None]
+
+
+def execute_local(cfgs: list[RunConfig], out: Path, workers: int, done: Done,
+                  tick: Tick) -> list[Outcome]:
+    queue, running, outcomes = list(cfgs), {}, []
+    try:
+        while queue or running:
+            while queue and len(running) < workers:
+                cfg = queue.pop(0)
+                proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK)
+                running[cfg.name] = (proc, log, time.perf_counter(), cfg)
+            time.sleep(0.25)
+            for name, (proc, log, t0, _) in list(running.items()):
+                if (rc := proc.poll()) is not None:
+                    del running[name]
+                    outcomes.append(_outcome(name, rc, t0, log))
+                    done(outcomes[-1])
+            tick([job[3] for job in running.values()])
+    finally:  # interrupted: stop the children rather than orphan them
+        for proc, *_ in running.values():
+            proc.terminate()
+        for proc, *_ in running.values():
+            proc.wait()
+    return outcomes
+
+
+# -- Ray ---------------------------------------------------------------------------------------
+def ray_task(config: dict[str, Any], name: str, out: str, token: str) -> tuple[int, str, Any]:
+    """One run on a Ray worker node. If the node sees the sweep's folder (same machine or a
+    shared file system: the token file written by the driver is readable), the run writes there
+    directly; otherwise it runs in a temporary folder and its files travel back to the driver."""
+    t0, shared = time.perf_counter(), Path(out, WORK, "token")
+    if shared.is_file() and shared.read_text() == token:
+        proc, log = start_worker(config, name, Path(out) / WORK)
+        o = _outcome(name, proc.wait(), t0, log)
+        return int(not o.ok), o.error, None
+    with tempfile.TemporaryDirectory() as tmp:
+        run_dir = Path(tmp) / name
+        proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK)
+        o = _outcome(name, proc.wait(), t0, log)
+        files = {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
+                 if p.is_file()} if run_dir.is_dir() else {}
+        files[f"../{WORK}/{name}.log"] = log.read_bytes()
+        return int(not o.ok), o.error, files
+
+
+def _write_back(out: Path, name: str, files: dict[str, bytes]) -> None:
+    run_dir = out / name
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    run_dir.mkdir(parents=True)
+    for rel, data in sorted(files.items(), key=lambda kv: kv[0] == results.DONE):  # DONE last
+        path = (run_dir / rel).resolve()
+        path.parent.mkdir(parents=True, exist_ok=True)
+        results.write_bytes_atomic(path, data)
+
+
+def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | None, done: Done,
+                tick: Tick) -> list[Outcome]:
+    try:
+        import ray
+    except ImportError:
+        raise ConfigError("--backend ray needs the ray extra: pip install 'ermrl[ray]'") from None
+    token = secrets.token_hex(16)
+    (out / WORK).mkdir(parents=True, exist_ok=True)
+    results.write_bytes_atomic(out / WORK / "token", token.encode())
+    if address:
+        ray.init(address=address, log_to_driver=False, logging_level="ERROR")
+    else:
+        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                 logging_level="ERROR")
+    task = ray.remote(num_cpus=1)(ray_task)
+    pending = {task.remote(to_dict(c), c.name, str(out.resolve()), token): (c, time.perf_counter())
+               for c in cfgs}
+    outcomes = []
+    try:
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
+            for ref in ready:
+                cfg, t0 = pending.pop(ref)
+                try:
+                    rc, error, files = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    rc, error, files = 1, f"ray: {str(e).strip().splitlines()[-1]}", None
+                if files is not None:
+                    _write_back(out, cfg.name, files)
+                outcomes.append(Outcome(cfg.name, rc == 0, time.perf_counter() - t0, error,
+                                        str(out / WORK / f"{cfg.name}.log")))
+                done(outcomes[-1])
+            tick([c for c, _ in pending.values()])
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)
+        ray.shutdown()
+    return outcomes

@@ -1,0 +1,265 @@
+"""`ermrl report RUNS_DIR`: Table 1, rliable aggregates, the paper's figures and one report.html.
+
+Reads run folders only (config.json, eval.csv, DONE, states/) and the sweep's manifest; never
+imports JAX, so it starts fast on a laptop that holds nothing but the results.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import tyro
+
+from ermrl import results
+from ermrl.errors import RunDirError
+
+ALGO_ORDER = ("random", "ddpg", "td3", "sac")
+MANIFEST = "sweep.json"
+DONE, UNFINISHED, MISSING = "done", "unfinished", "missing"
+
+
+@dataclass(frozen=True)
+class ReportArgs:
+    """Tables (Markdown, CSV, LaTeX), confidence intervals, learning curves and report.html from
+    a folder of run folders (a sweep's --out)."""
+
+    runs_dir: tyro.conf.Positional[Path]
+    """Folder that holds the run folders (searched recursively)."""
+    out: Path | None = None
+    """Where the report goes; default RUNS_DIR/report."""
+    paper: bool = True
+    """Show the paper's own Table 1 (v2 envs) beside ours."""
+    reps: int = 2000
+    """Bootstrap replications of the confidence intervals."""
+    seed: int = 0
+    """Seed of the bootstrap, so a report is reproducible."""
+
+
+def label(algo: str, variant: str) -> str:
+    if algo == "random":
+        return "Random"
+    return algo.upper() + ("" if variant == "base" else f"+{variant.upper()}")
+
+
+# -- loading -----------------------------------------------------------------------------------
+def find_runs(root: Path) -> list[Path]:
+    return sorted(p.parent for p in root.rglob(results.CONFIG)
+                  if not any(part.startswith("_") for part in p.relative_to(root).parts[:-1]))
+
+
+def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(runs, evals): one row per run (status done/unfinished/missing) and one per evaluation."""
+    root = Path(root)
+    if not root.is_dir():
+        raise RunDirError(f"'{root}' is not a folder of runs")
+    runs, evals = [], []
+    for d in find_runs(root):
+        info = results.read_config(d)
+        c = info["config"]
+        name = info.get("name") or d.name
+        variant = info.get("variant") or ("random" if c["algo"] == "random" else "base")
+        ev = pd.read_csv(d / results.EVAL) if (d / results.EVAL).is_file() else pd.DataFrame()
+        last = int(ev["step"].iloc[-1]) if len(ev) else 0
+        status = DONE if results.is_done(d) else UNFINISHED
+        runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"], seed=c["seed"],
+                         total_steps=c["total_steps"], status=status, last_step=last, path=str(d)))
+        if len(ev):
+            evals.append(ev[["step", "mean_return"]].assign(name=name))
+    seen = {r["name"] for r in runs}
+    if (root / MANIFEST).is_file():
+        for name, m in results.read_json(root / MANIFEST)["runs"].items():
+            if name not in seen:
+                runs.append(dict(name=name, **m, status=MISSING, last_step=0, path=""))
+    if not runs:
+        raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
+                          "'ermrl sweep' or 'ermrl train' first")
+    df = pd.DataFrame(runs)
+    df["label"] = [label(a, v) for a, v in zip(df.algo, df.variant)]
+    df["order"] = [(ALGO_ORDER.index(a) if a in ALGO_ORDER else 9, v != "base", v)
+                   for a, v in zip(df.algo, df.variant)]
+    ev = (pd.concat(evals) if evals else pd.DataFrame(columns=["step", "mean_return", "name"]))
+    return df.sort_values(["order", "env", "seed"]).reset_index(drop=True), ev
+
+
+def scores(runs: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
+    """Per finished run: the final evaluation return and the mean over all its evaluations."""
+    done = runs[runs.status == DONE]
+    g = evals[evals.name.isin(done.name)].sort_values("step").groupby("name")["mean_return"]
+    s = pd.DataFrame({"final": g.last(), "mean_all": g.mean()})
+    return done.merge(s, left_on="name", right_index=True)
+
+
+# -- Table 1 -----------------------------------------------------------------------------------
+def _num(x: float, like: float | None = None) -> str:
+    """Whole numbers for returns of 100 and more, one decimal below; a std takes its mean's."""
+    if not math.isfinite(x):
+        return "–"
+    ref = x if like is None or not math.isfinite(like) else like
+    return f"{x:.0f}" if abs(ref) >= 100 else f"{x:.1f}"
+
+
+def table1(runs: pd.DataFrame, sc: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """Long form: row label, env, mean, std (over seeds, ddof=1), n done, n expected, best."""
+    rows = []
+    for (lab, env), grp in runs.groupby(["label", "env"], sort=False):
+        vals = sc[(sc.label == lab) & (sc.env == env)][metric].to_numpy(float)
+        rows.append(dict(row=lab, env=env, mean=vals.mean() if len(vals) else np.nan,
+                         std=vals.std(ddof=1) if len(vals) > 1 else np.nan, n_done=len(vals),
+                         n_expected=len(grp), order=grp.order.iloc[0]))
+    t = pd.DataFrame(rows)
+    best = t["mean"].where(t.row != "Random").groupby(t.env).transform("max")
+    t["best"] = (t.row != "Random") & np.isclose(t["mean"], best) & t["mean"].notna()
+    return t.sort_values(["order", "env"]).drop(columns="order").reset_index(drop=True)
+
+
+def cell(r: pd.Series, bold: tuple[str, str]) -> str:
+    if r.n_done == 0:
+        return "not run" if r.n_expected else "–"
+    text = _num(r["mean"]) + ("" if math.isnan(r["std"]) else f" ± {_num(r['std'], r['mean'])}")
+    if r.best:
+        text = f"{bold[0]}{text}{bold[1]}"
+    return text + ("" if r.n_done == r.n_expected else f" ({r.n_done}/{r.n_expected})")
+
+
+def wide(t: pd.DataFrame, bold: tuple[str, str]) -> pd.DataFrame:
+    t = t.assign(text=[cell(r, bold) for _, r in t.iterrows()])
+    w = t.pivot(index="row", columns="env", values="text").fillna("–")
+    return w.loc[list(dict.fromkeys(t.row))]
+
+
+def markdown(w: pd.DataFrame) -> str:
+    cols = ["", *w.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join([idx, *row]) + " |" for idx, row in zip(w.index, w.values)]
+    return "\n".join(lines)
+
+
+def latex(w: pd.DataFrame, caption: str) -> str:
+    esc = lambda s: str(s).replace("±", r"$\pm$").replace("_", r"\_")  # noqa: E731
+    lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}",
+             r"\begin{tabular}{l" + "r" * len(w.columns) + "}", r"\toprule",
+             " & ".join(["", *map(esc, w.columns)]) + r" \\", r"\midrule"]
+    lines += [" & ".join([esc(i), *map(esc, row)]) + r" \\" for i, row in zip(w.index, w.values)]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def paper_table() -> pd.DataFrame:
+    """The paper's Table 1 (v2 envs), shipped as data: row, env, mean, std."""
+    text = resources.files("ermrl.data").joinpath("paper_table1.csv").read_text()
+    from io import StringIO
+
+    return pd.read_csv(StringIO(text), comment="#")
+
+
+def beside_paper(t: pd.DataFrame) -> pd.DataFrame | None:
+    """Our final-return cells next to the paper's, matched on the env's name without version."""
+    p = paper_table()
+    p["base"] = p.env.str.replace(r"-v\d+$", "", regex=True)
+    ours = t.assign(base=t.env.str.replace(r"-v\d+$", "", regex=True))
+    m = ours.merge(p, on=["row", "base"], how="inner", suffixes=("", "_paper"))
+    if m.empty:
+        return None
+    m["ours"] = [cell(r, ("", "")) for _, r in m.iterrows()]
+    m["paper"] = [f"{r.mean_paper:.0f} ± {r.std_paper:.0f}" for _, r in m.iterrows()]
+    out = m.pivot(index="row", columns="base", values=["ours", "paper"]).swaplevel(axis=1)
+    out = out.sort_index(axis=1, level=0)
+    out.columns = [f"{env} {who}" for env, who in out.columns]
+    return out.loc[[r for r in dict.fromkeys(m.row)]].fillna("–")
+
+
+# -- rliable -----------------------------------------------------------------------------------
+def normalised(sc: pd.DataFrame) -> pd.DataFrame:
+    """Final returns rescaled per env: 0 is the random policy's mean (the lowest row mean when
+    there is no random row) and 1 the best row's mean. Where no row beats random (a task the
+    runs were too short to learn), the spread of the row means is the unit instead."""
+    out = []
+    for _, g in sc.groupby("env"):
+        means = g.groupby("label")["final"].mean()
+        rnd = g[g.algo == "random"]["final"]
+        lo = rnd.mean() if len(rnd) else means.min()
+        unit = means.max() - lo
+        if unit <= 0:
+            unit = (means.max() - means.min()) or 1.0
+        out.append(g.assign(score=(g["final"] - lo) / unit))
+    return pd.concat(out)
+
+
+def matrix(g: pd.DataFrame, envs: list[str], col: str) -> np.ndarray | None:
+    """runs x tasks, keeping the seeds finished on every env (stratified bootstrap needs a
+    rectangle)."""
+    per_env = [g[g.env == e].sort_values("seed")[col].to_numpy(float) for e in envs]
+    n = min(len(v) for v in per_env)
+    return None if n == 0 else np.stack([v[:n] for v in per_env], axis=1)
+
+
+def iqm(scores: np.ndarray) -> np.ndarray:
+    """rliable's aggregate_iqm (scipy's trim_mean over all runs and tasks, 25% cut each side) in
+    plain numpy: the bootstrap calls it thousands of times."""
+    x = np.sort(scores, axis=None)
+    cut = int(0.25 * x.size)
+    return np.array([x[cut:x.size - cut].mean()])
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """rliable's probability_of_improvement (Mann-Whitney U / (n m), averaged over tasks) in plain
+    numpy: P(X > Y) + P(X = Y) / 2 per task."""
+    gt = (x[:, None, :] > y[None, :, :]).mean(axis=(0, 1))
+    eq = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
+    return float(np.mean(gt + 0.5 * eq))
+
+
+def aggregates(sc: pd.DataFrame, reps: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """IQM of normalised final returns with 95% stratified-bootstrap CIs per row, and the
+    probability that each variant improves on its algorithm's base (rliable)."""
+    from rliable import library as rly
+
+    # arch (under rliable) warns that RandomState is deprecated; it is what rliable passes on.
+    warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
+    sc = normalised(sc)
+    learners = sc[sc.algo != "random"]
+    envs = sorted(learners.env.unique())
+    mats = {lab: m for lab, g in learners.groupby("label", sort=False)
+            if (m := matrix(g, envs, "score")) is not None}
+    rows = []
+    for lab, m in mats.items():
+        point, ci = rly.get_interval_estimates({lab: m}, iqm, reps=reps,
+                                               random_state=np.random.RandomState(seed))
+        rows.append(dict(row=lab, iqm=point[lab][0], ci_low=ci[lab][0][0], ci_high=ci[lab][1][0],
+                         runs=m.shape[0], tasks=m.shape[1]))
+    pois = []
+    for lab, g in learners.groupby("label", sort=False):
+        algo, variant = g.algo.iloc[0], g.variant.iloc[0]
+        base = label(algo, "base")
+        if variant == "base" or base not in mats or lab not in mats:
+            continue
+        pair = {f"{lab} > {base}": (mats[lab], mats[base])}
+        point, ci = rly.get_interval_estimates(pair, probability_of_improvement,
+                                               reps=reps, random_state=np.random.RandomState(seed))
+        k = next(iter(pair))
+        lo, hi = np.ravel(ci[k])
+        pois.append(dict(comparison=k, p=float(point[k]), ci_low=float(lo), ci_high=float(hi),
+                         runs=mats[lab].shape[0], tasks=len(envs)))
+    return pd.DataFrame(rows), pd.DataFrame(pois)
+
+
+def make_report(args: ReportArgs) -> int:
+    from ermrl.report_html import write_report
+
+    if args.reps < 100:
+        raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
+    out = args.out or args.runs_dir / "report"
+    runs, evals = load_runs(args.runs_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = write_report(dataclasses.replace(args, out=out), runs, evals)
+    n = runs.status.value_counts()
+    print(f"report: {path}  ({n.get(DONE, 0)} runs done, {n.get(UNFINISHED, 0)} unfinished, "
+          f"{n.get(MISSING, 0)} missing)")
+    return 0

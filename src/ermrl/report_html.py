@@ -1,0 +1,128 @@
+"""Writes a report folder: tables as Markdown/CSV/LaTeX, figures as PNG/SVG, report.md and one
+self-contained report.html (figures embedded, so the file can be mailed or attached alone)."""
+
+from __future__ import annotations
+
+import base64
+import html
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ermrl import plots, report
+from ermrl.policy import write_bytes_atomic
+
+METRICS = {"final": "final evaluation return", "mean_all": "mean over all evaluations"}
+CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
+color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;
+padding:4px 10px;text-align:right}th:first-child,td:first-child{text-align:left}
+img{max-width:100%;border:1px solid #eee}figure{margin:1.5em 0}figcaption{color:#555}
+.note{color:#555;font-size:.9em}"""
+
+
+def _html_table(w: pd.DataFrame) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in ["", *w.columns])
+    body = "".join("<tr><td>" + html.escape(str(i)) + "</td>"
+                   + "".join(f"<td>{v}</td>" for v in row) + "</tr>"
+                   for i, row in zip(w.index, w.values))
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _write(path: Path, text: str) -> None:
+    write_bytes_atomic(path, text.encode())
+
+
+def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list[dict[str, Any]]:
+    """Table 1 twice (final, mean over all evaluations) and, optionally, beside the paper's."""
+    shown = []
+    for metric, what in METRICS.items():
+        t = report.table1(runs, sc, metric)
+        t.to_csv(out / f"table1_{metric}.csv", index=False)
+        md = report.wide(t, ("**", "**"))
+        caption = f"Table 1 ({what}): mean ± std over seeds; best per column in bold"
+        _write(out / f"table1_{metric}.md", report.markdown(md) + "\n")
+        _write(out / f"table1_{metric}.tex", report.latex(report.wide(t, (r"\textbf{", "}")),
+                                                          caption))
+        shown.append(dict(title=caption, md=report.markdown(md),
+                          html=_html_table(report.wide(t, ("<b>", "</b>")))))
+        if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
+            bp.to_csv(out / "table1_vs_paper.csv")
+            title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
+                     "say which statistic it reports)")
+            shown.append(dict(title=title, md=report.markdown(bp), html=_html_table(bp)))
+    return shown
+
+
+Sections = list[dict[str, Any]]
+
+
+def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int) -> tuple[Sections, pd.DataFrame]:
+    if sc[sc.algo != "random"].empty:
+        return [], pd.DataFrame()
+    agg, poi = report.aggregates(sc, reps, seed)
+    agg.to_csv(out / "iqm.csv", index=False)
+    poi.to_csv(out / "probability_of_improvement.csv", index=False)
+    fmt = lambda x: f"{x:.3f}"  # noqa: E731
+    a = pd.DataFrame({"IQM": agg.iqm.map(fmt), "95% CI": [f"[{lo:.3f}, {hi:.3f}]" for lo, hi in
+                                                          zip(agg.ci_low, agg.ci_high)],
+                      "runs x tasks": [f"{r} x {t}" for r, t in zip(agg.runs, agg.tasks)]},
+                     ).set_index(agg.row) if len(agg) else pd.DataFrame()
+    shown = [dict(title=f"IQM of the normalised final return (0 = random policy, 1 = best row's "
+                        f"mean per env), 95% stratified-bootstrap CIs, {reps} replications",
+                  md=report.markdown(a) if len(a) else "(no finished runs)",
+                  html=_html_table(a) if len(a) else "<p>(no finished runs)</p>")]
+    if len(poi):
+        p = pd.DataFrame({"P(X > Y)": poi.p.map(fmt), "95% CI": [
+            f"[{lo:.3f}, {hi:.3f}]" for lo, hi in zip(poi.ci_low, poi.ci_high)]}
+        ).set_index(poi.comparison)
+        shown.append(dict(title="Probability of improvement (rliable; averaged over tasks)",
+                          md=report.markdown(p), html=_html_table(p)))
+    return shown, agg
+
+
+def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
+    runs.drop(columns=["order"]).to_csv(out / "runs.csv", index=False)
+    not_done = runs[runs.status != report.DONE]
+    counts = runs.status.value_counts().to_dict()
+    title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
+                                 (report.DONE, report.UNFINISHED, report.MISSING))
+    if not_done.empty:
+        return dict(title=title, md="Every run is finished.", html="<p>Every run is finished.</p>")
+    w = pd.DataFrame({"status": not_done.status, "progress": [
+        f"{r.last_step}/{r.total_steps}" if r.status == report.UNFINISHED else "–"
+        for r in not_done.itertuples()]}).set_index(not_done.name)
+    return dict(title=title + " (not finished runs are listed, and left out of the tables)",
+                md=report.markdown(w), html=_html_table(w))
+
+
+def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
+    out: Path = args.out
+    sc = report.scores(runs, evals)
+    sections = [status_table(runs, out), *tables(runs, sc, out, args.paper)]
+    stat_sections, agg = stats(sc, out, args.reps, args.seed)
+    sections += stat_sections
+    figs = (plots.curves(runs, evals, out) + plots.intervals(agg, out)
+            + plots.state_drift(runs, out) + plots.sampler_histogram(out))
+    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    src = html.escape(str(args.runs_dir))
+    md = [f"# ermrl report: {args.runs_dir}", f"_{stamp}_", ""]
+    body = [f"<h1>ermrl report</h1><p class=note>{src}, {stamp}. Tables: final = the last "
+            "evaluation; mean over all = the mean of every evaluation of a run; n/m = n of m "
+            "seeds finished.</p>"]
+    for s in sections:
+        md += [f"## {s['title']}", "", s["md"], ""]
+        body.append(f"<h2>{html.escape(s['title'])}</h2>{s['html']}")
+    body.append("<h2>Figures</h2>")
+    for stem, caption in figs:
+        md += [f"![{caption}]({stem}.png)", "", f"_{caption}_ ([svg]({stem}.svg))", ""]
+        data = base64.b64encode((out / f"{stem}.png").read_bytes()).decode()
+        body.append(f'<figure id="{stem}"><img alt="{stem}.png" src="data:image/png;base64,'
+                    f'{data}"><figcaption>{html.escape(caption)} (<a href="{stem}.svg">'
+                    f"{stem}.svg</a>)</figcaption></figure>")
+    _write(out / "report.md", "\n".join(md))
+    page = (f"<!doctype html><html><head><meta charset=utf-8><title>ermrl report</title>"
+            f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
+    _write(out / "report.html", page)
+    return out / "report.html"

@@ -1,0 +1,282 @@
+"""Grids of runs: a preset or TOML file -> one RunConfig per (env, seed, algorithm, variant).
+
+A grid file names `algos`, `variants` (see config.VARIANTS), `envs`, `seeds`, `random` (add the
+random-policy row) and an `[overrides]` table of RunConfig fields (nested tables for td3, sac,
+erm and an2n). Each run gets its own folder `<out>/<run name>`; `plan` decides which of them are
+still to run. No JAX here: the runs execute in child processes (executors.py).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import sys
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any, Literal
+
+from ermrl import results
+from ermrl.config import VARIANTS, RunConfig, from_dict, to_dict, validate
+from ermrl.errors import ConfigError, RunDirError
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+PRESETS = ("quick", "paper")
+MANIFEST = "sweep.json"
+# Fields that say where or how a run is shown, not what it computes.
+COSMETIC = ("out", "overwrite", "progress", "tensorboard")
+
+
+@dataclass(frozen=True)
+class Grid:
+    algos: tuple[str, ...]
+    variants: tuple[str, ...]
+    envs: tuple[str, ...]
+    seeds: tuple[int, ...]
+    random: bool = True
+    overrides: dict[str, Any] = field(default_factory=dict)
+
+
+def load_grid(preset: str | None, file: Path | None) -> Grid:
+    if (preset is None) == (file is None):
+        raise ConfigError("give exactly one of --preset {quick,paper} or --file GRID.toml")
+    if preset is not None:
+        if preset not in PRESETS:
+            raise ConfigError(f"--preset must be one of {', '.join(PRESETS)}, got '{preset}'")
+        text = resources.files("ermrl.presets").joinpath(f"{preset}.toml").read_text()
+        where = f"preset '{preset}'"
+    else:
+        assert file is not None
+        if not file.is_file():
+            raise ConfigError(f"--file '{file}' does not exist")
+        text, where = file.read_text(), f"'{file}'"
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"{where} is not valid TOML: {e}") from None
+    return parse_grid(raw, where)
+
+
+def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
+    known = {f.name for f in dataclasses.fields(Grid)}
+    if unknown := sorted(set(raw) - known):
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
+                          f"a grid has {', '.join(sorted(known))}")
+    try:
+        grid = Grid(algos=tuple(raw.get("algos", ())), variants=tuple(raw.get("variants", ("base",))),
+                    envs=tuple(raw.get("envs", ())), seeds=tuple(raw.get("seeds", (0,))),
+                    random=bool(raw.get("random", False)), overrides=dict(raw.get("overrides", {})))
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+    if not grid.envs or not (grid.algos or grid.random):
+        raise ConfigError(f"{where}: needs at least one env and one algorithm (or random = true)")
+    if bad := [v for v in grid.variants if v not in VARIANTS]:
+        raise ConfigError(f"{where}: unknown variant(s) {', '.join(bad)}; choose from "
+                          f"{', '.join(VARIANTS)}")
+    if bad := [a for a in grid.algos if a not in ("ddpg", "td3", "sac")]:
+        raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from ddpg, td3, "
+                          "sac (and random = true for the random row)")
+    if not all(isinstance(s, int) and not isinstance(s, bool) for s in grid.seeds):
+        raise ConfigError(f"{where}: seeds must be integers, got {list(grid.seeds)}")
+    return grid
+
+
+def apply_settings(grid: Grid, settings: list[str]) -> Grid:
+    """`--set total_steps=20000 --set an2n.gate=threshold`: values are read as TOML values
+    (a bare word is a string)."""
+    overrides = _deep_copy(grid.overrides)
+    for item in settings:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set needs KEY=VALUE, got '{item}'")
+        try:
+            parsed = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            parsed = value
+        *heads, last = key.strip().replace("-", "_").split(".")
+        node = overrides
+        for h in heads:
+            node = node.setdefault(h, {})
+        node[last] = parsed
+    return dataclasses.replace(grid, overrides=overrides)
+
+
+def _deep_copy(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in d.items()}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
+    out = dict(base)
+    for k, v in over.items():
+        if k not in base:
+            raise ConfigError(f"unknown setting '{path}{k}' in the grid's overrides")
+        out[k] = _merge(base[k], v, f"{path}{k}.") if isinstance(base[k], dict) else v
+    return out
+
+
+def expand(grid: Grid, out: Path) -> list[RunConfig]:
+    """One config per run, seed-major (every variant of seed 0 first), random runs first."""
+    if forbidden := sorted({"algo", "env", "seed", "replay", "explore", "out"} & set(grid.overrides)):
+        raise ConfigError(f"the grid's overrides may not set {', '.join(forbidden)}: "
+                          "use algos, envs, seeds and variants")
+    base = _merge(to_dict(RunConfig()), grid.overrides)
+    cells: list[dict[str, Any]] = []
+    if grid.random:
+        cells += [dict(algo="random", env=e, seed=s) for s in grid.seeds for e in grid.envs]
+    cells += [dict(algo=a, env=e, seed=s, replay=VARIANTS[v][0], explore=VARIANTS[v][1])
+              for s in grid.seeds for e in grid.envs for a in grid.algos for v in grid.variants]
+    cfgs = []
+    for cell in cells:
+        try:
+            cfg = from_dict({**base, **cell, "progress": False})
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"the grid's overrides do not make a valid config: {e}") from None
+        cfg = dataclasses.replace(cfg, out=out / cfg.name)
+        validate(cfg)
+        cfgs.append(cfg)
+    _check_envs({c.env for c in cfgs})
+    return cfgs
+
+
+def _check_envs(envs: set[str]) -> None:
+    """Unknown gymnasium ids fail here, before any run starts (module:... ids are checked by
+    the run itself)."""
+    import gymnasium as gym
+
+    for env in sorted(envs):
+        if ":" in env:
+            continue
+        try:
+            gym.spec(env)
+        except gym.error.Error as e:
+            raise ConfigError(f"unknown env '{env}' in the grid ({e})") from None
+
+
+def comparable(config: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if k not in COSMETIC}
+
+
+@dataclass
+class Plan:
+    todo: list[RunConfig]
+    done: list[RunConfig]
+    restart: list[RunConfig]  # started earlier but unfinished: run again from the start
+
+
+def plan(cfgs: list[RunConfig]) -> Plan:
+    """Sort runs into done (skipped), unfinished and new; refuse folders that hold something else."""
+    p = Plan([], [], [])
+    for cfg in cfgs:
+        d = cfg.run_dir()
+        if not (d / results.CONFIG).is_file():
+            results.check_run_dir(d, overwrite=False)  # refuses a non-empty non-run folder
+            p.todo.append(cfg)
+            continue
+        stored = comparable(results.read_config(d)["config"])
+        wanted = comparable(to_dict(cfg))
+        if stored != wanted:
+            diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
+            raise RunDirError(f"'{d}' holds a run with other settings ({', '.join(diff)}); "
+                              "choose another --out or delete that folder")
+        if results.is_done(d):
+            p.done.append(cfg)
+        else:
+            p.restart.append(cfg)
+            p.todo.append(dataclasses.replace(cfg, overwrite=True))
+    return p
+
+
+def write_manifest(out: Path, grid: Grid, cfgs: list[RunConfig]) -> None:
+    """The runs the report expects, so that a missing run is shown as missing. A second grid
+    run into the same folder adds its runs."""
+    path = out / MANIFEST
+    runs: dict[str, Any] = {}
+    if path.is_file():
+        runs = results.read_json(path).get("runs", {})
+    runs.update({c.name: {"algo": c.algo, "variant": c.variant, "env": c.env, "seed": c.seed,
+                          "total_steps": c.total_steps} for c in cfgs})
+    out.mkdir(parents=True, exist_ok=True)
+    results.write_json_atomic(path, {"format": 1, "grid": dataclasses.asdict(grid), "runs": runs})
+
+
+@dataclass(frozen=True)
+class SweepArgs:
+    """Run a grid of training runs (a preset or a TOML file); finished runs are skipped, so the
+    same command continues an interrupted sweep."""
+
+    preset: Literal["quick", "paper"] | None = None
+    """'quick' (the pipeline in ~10 min on 2 cores) or 'paper' (the paper's 140 runs)."""
+    file: Path | None = None
+    """A grid file (TOML: algos, variants, envs, seeds, random, [overrides])."""
+    out: Path | None = None
+    """Folder of the sweep's run folders; default runs/<preset or file name>."""
+    set: tuple[str, ...] = ()
+    """Extra overrides KEY=VALUE for every run, e.g. --set total_steps=20000 an2n.gate=threshold."""
+    workers: int = os.cpu_count() or 1
+    """Runs at a time (local backend); each run uses one thread."""
+    backend: Literal["local", "ray"] = "local"
+    """'local': a pool of worker processes here; 'ray': one Ray task per run."""
+    address: str | None = None
+    """Ray cluster address (e.g. 'auto' or 'ray://host:10001'); unset starts a local Ray."""
+    dry_run: bool = False
+    """List the runs and what would happen to each, and exit."""
+
+
+def run_sweep(args: SweepArgs) -> int:
+    from ermrl.executors import WORK, execute_local, execute_ray
+    from ermrl.progress import SweepProgress
+
+    if args.workers < 1:
+        raise ConfigError(f"--workers must be a positive integer, got {args.workers}")
+    grid = apply_settings(load_grid(args.preset, args.file), list(args.set))
+    out = args.out or Path("runs") / (args.preset or Path(str(args.file)).stem)
+    if out.exists() and not out.is_dir():
+        raise RunDirError(f"--out '{out}' is a file; give a folder for the sweep")
+    cfgs = expand(grid, out)
+    p = plan(cfgs)
+    print(f"sweep {out}: {len(cfgs)} runs, {len(p.done)} already done, {len(p.restart)} "
+          f"unfinished (restarted), {len(p.todo) - len(p.restart)} new; backend {args.backend}")
+    if args.dry_run:
+        for c in cfgs:
+            state = "done" if c in p.done else "restart" if c in p.restart else "new"
+            print(f"  {state:<8} {c.name}")
+        return 0
+    write_manifest(out, grid, cfgs)
+    cost = {c.name: 0 if c.algo == "random" else c.total_steps for c in p.todo}
+    bar = SweepProgress(len(p.todo), cost, lambda name: results.last_step(out / name))
+
+    def done(o: Any) -> None:
+        note = o.error if not o.ok else _final_note(out / o.name)
+        bar.run_done(o.name, o.ok, o.seconds, note)
+
+    def tick(running: list[RunConfig]) -> None:
+        bar.tick([c.name for c in running])
+
+    try:
+        if args.backend == "ray":
+            outcomes = execute_ray(p.todo, out, args.workers, args.address, done, tick)
+        else:
+            outcomes = execute_local(p.todo, out, args.workers, done, tick)
+    finally:
+        bar.close()
+    failed = [o for o in outcomes if not o.ok]
+    print(f"sweep {out}: {len(outcomes) - len(failed)} done, {len(p.done)} skipped (already "
+          f"done), {len(failed)} failed" + (f", {len(p.restart)} restarted" if p.restart else ""))
+    for o in failed:
+        print(f"  failed {o.name}: {o.error}  (log: {o.log})")
+    if failed:
+        print(f"fix the cause and run the same command again: done runs are skipped "
+              f"(logs in {out / WORK})")
+    return 1 if failed else 0
+
+
+def _final_note(run_dir: Path) -> str:
+    try:
+        row = results.read_csv(run_dir / results.EVAL)[-1]
+        return f"final {float(row['mean_return']):.1f}"
+    except (OSError, IndexError, KeyError, ValueError):
+        return ""

@@ -1,0 +1,124 @@
+"""The report from synthetic run folders whose numbers are known: Table 1 by hand, unfinished and
+missing runs shown as such, the rliable statistics against rliable's own functions."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+from rliable import metrics
+
+from ermrl import report, results
+from ermrl.config import RunConfig, to_dict
+from ermrl.report import ReportArgs, make_report
+
+
+def fake_run(root, algo, variant, env, seed, returns, done=True, total=300):
+    replay, explore = {"base": ("uniform", "gaussian"), "erm": ("erm", "an2n"),
+                       "random": ("uniform", "gaussian")}[variant]
+    cfg = RunConfig(algo=algo, env=env, seed=seed, replay=replay, explore=explore,
+                    total_steps=total)
+    d = root / cfg.name
+    d.mkdir(parents=True)
+    results.write_config(d, to_dict(cfg), cfg.name, cfg.variant, 3, 1)
+    with (d / "eval.csv").open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["step", "mean_return", "std_return", "mean_length"])
+        for i, r in enumerate(returns):
+            w.writerow([i * 100, r, 0.0, 10])
+    if done:
+        results.mark_done(d)
+    return cfg.name
+
+
+@pytest.fixture
+def runs_dir(tmp_path):
+    root = tmp_path / "runs"
+    for s, (a, b) in enumerate([(10.0, 20.0), (30.0, 40.0), (20.0, 60.0)]):
+        fake_run(root, "td3", "base", "Hopper-v5", s, [0.0, a, b])
+        fake_run(root, "td3", "erm", "Hopper-v5", s, [0.0, a + 10, b + 30])
+        fake_run(root, "random", "random", "Hopper-v5", s, [1.0, 2.0, 3.0])
+    fake_run(root, "td3", "base", "Swimmer-v5", 0, [5.0, 7.0])
+    fake_run(root, "td3", "erm", "Swimmer-v5", 0, [5.0, 9.0, 11.0])
+    fake_run(root, "td3", "erm", "Swimmer-v5", 1, [5.0, 6.0], done=False)
+    manifest = {"format": 1, "runs": {"td3-base-Swimmer-v5-s1": {
+        "algo": "td3", "variant": "base", "env": "Swimmer-v5", "seed": 1, "total_steps": 300}}}
+    (root / "sweep.json").write_text(json.dumps(manifest))
+    return root
+
+
+def test_table1_matches_numbers_computed_by_hand(runs_dir):
+    runs, evals = report.load_runs(runs_dir)
+    sc = report.scores(runs, evals)
+    final = report.table1(runs, sc, "final").set_index(["row", "env"])
+    hop = final.loc[("TD3", "Hopper-v5")]
+    assert hop["mean"] == pytest.approx(40.0)
+    assert hop["std"] == pytest.approx(np.std([20, 40, 60], ddof=1))
+    erm = final.loc[("TD3+ERM", "Hopper-v5")]
+    assert erm["mean"] == pytest.approx(70.0) and erm.best and not hop.best
+    mean_all = report.table1(runs, sc, "mean_all").set_index(["row", "env"])
+    by_hand = np.mean([np.mean([0, 10, 20]), np.mean([0, 30, 40]), np.mean([0, 20, 60])])
+    assert mean_all.loc[("TD3", "Hopper-v5"), "mean"] == pytest.approx(by_hand)
+    assert final.loc[("Random", "Hopper-v5"), "mean"] == pytest.approx(3.0)
+    # Swimmer: one of two TD3+ERM seeds finished, one TD3 seed missing.
+    sw = final.loc[("TD3+ERM", "Swimmer-v5")]
+    assert (sw.n_done, sw.n_expected, sw["mean"]) == (1, 2, 11.0)
+    assert report.cell(sw, ("**", "**")) == "**11.0** (1/2)"
+    wide = report.wide(report.table1(runs, sc, "final"), ("**", "**"))
+    assert wide.loc["TD3", "Hopper-v5"] == "40.0 ± 20.0"
+    assert wide.loc["TD3", "Swimmer-v5"] == "7.0 (1/2)"
+
+
+def test_unfinished_and_missing_runs_are_shown(runs_dir, tmp_path):
+    out = tmp_path / "rep"
+    assert make_report(ReportArgs(runs_dir, out=out, reps=200)) == 0
+    status = {r["name"]: r["status"] for r in results.read_csv(out / "runs.csv")}
+    assert status["td3-erm-Swimmer-v5-s1"] == "unfinished"
+    assert status["td3-base-Swimmer-v5-s1"] == "missing"
+    md = (out / "report.md").read_text()
+    assert "| td3-erm-Swimmer-v5-s1 | unfinished | 100/300 |" in md
+    assert "| td3-base-Swimmer-v5-s1 | missing | – |" in md
+    assert "7.0 (1/2)" in md and "TD3+ERM > TD3" in md
+    html = (out / "report.html").read_text()
+    assert "unfinished" in html and "missing" in html
+
+
+def test_paper_table_is_shown_beside_ours(runs_dir, tmp_path):
+    out = tmp_path / "rep"
+    make_report(ReportArgs(runs_dir, out=out, reps=200))
+    text = (out / "table1_vs_paper.csv").read_text()
+    assert "Hopper paper" in text and "1939 ± 1442" in text and "2553 ± 852" in text
+
+
+def test_iqm_and_probability_of_improvement_equal_rliables():
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 5, 8):
+        x, y = rng.normal(size=(n, 3)), rng.normal(size=(n + 2, 3))
+        y[0] = x[0]
+        assert report.iqm(x)[0] == pytest.approx(metrics.aggregate_iqm(x))
+        assert report.probability_of_improvement(x, y) == pytest.approx(
+            metrics.probability_of_improvement(x, y))
+    z = rng.normal(size=(4, 2))
+    assert report.probability_of_improvement(z, z) == pytest.approx(0.5)
+
+
+def test_confidence_intervals_cover_the_point_and_are_reproducible(runs_dir):
+    runs, evals = report.load_runs(runs_dir)
+    sc = report.scores(runs, evals)
+    a1, p1 = report.aggregates(sc, 500, seed=3)
+    a2, p2 = report.aggregates(sc, 500, seed=3)
+    assert a1.equals(a2) and p1.equals(p2)
+    assert ((a1.ci_low <= a1.iqm + 1e-12) & (a1.iqm <= a1.ci_high + 1e-12)).all()
+    assert set(p1.comparison) == {"TD3+ERM > TD3"}
+
+
+def test_report_of_an_empty_folder_is_one_clear_error(tmp_path):
+    from helpers import ermrl
+
+    (tmp_path / "empty").mkdir()
+    r = ermrl("report", str(tmp_path / "empty"))
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        f"ermrl report: error: no ermrl runs under '{tmp_path / 'empty'}' (no */config.json); "
+        "run 'ermrl sweep' or 'ermrl train' first"]
+    assert not (tmp_path / "empty" / "report").exists()

@@ -1,0 +1,183 @@
+"""Sweeps: grid files, expansion, planning (skip / restart / refuse), the local pool and Ray."""
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from ermrl import results
+from ermrl.config import to_dict
+from ermrl.errors import ConfigError, RunDirError
+from ermrl.executors import ray_task
+from ermrl.sweep import apply_settings, expand, load_grid, parse_grid, plan
+from helpers import ermrl, snapshot
+
+TESTS = Path(__file__).parent
+TINY = {"total_steps": 400, "warmup_steps": 200, "eval_every": 200, "eval_episodes": 2,
+        "log_every": 100, "hidden_sizes": [16, 16]}
+
+
+def write_grid(path: Path, **grid) -> Path:
+    lines = [f"{k} = {json.dumps(v)}" for k, v in grid.items() if k != "overrides"]
+    lines.append("[overrides]")
+    lines += [f"{k} = {json.dumps(v)}" for k, v in grid.get("overrides", TINY).items()]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def env_with_tests() -> dict:
+    return {"PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+
+
+def test_presets_expand_to_the_grids_the_issue_names(tmp_path):
+    paper = expand(load_grid("paper", None), tmp_path)
+    assert len(paper) == 140  # 4 envs x 5 seeds x (3 algos x 2 variants + random)
+    assert {c.seed for c in paper} == {0, 5, 10, 15, 20}
+    assert {c.env for c in paper} == {"HalfCheetah-v5", "Hopper-v5", "Walker2d-v5", "Swimmer-v5"}
+    assert all(c.total_steps == 1_000_000 and c.eval_every == 4000 and c.eval_episodes == 10
+               for c in paper)
+    quick = expand(load_grid("quick", None), tmp_path)
+    assert {c.algo for c in quick} == {"ddpg", "td3", "sac", "random"}
+    assert {c.variant for c in quick} == {"base", "erm", "random"}
+    assert len({c.env for c in quick}) >= 2 and len({c.seed for c in quick}) >= 2
+
+
+def test_expand_names_orders_and_overrides(tmp_path):
+    grid = parse_grid({"algos": ["td3", "sac"], "variants": ["base", "erm"], "envs": ["Hopper-v5"],
+                       "seeds": [3, 1], "random": True,
+                       "overrides": {"total_steps": 5000, "an2n": {"gate": "threshold"}}})
+    cfgs = expand(apply_settings(grid, ["eval_every=500", "an2n.tau-sim=0.9"]), tmp_path)
+    names = [c.name for c in cfgs]
+    assert names[:2] == ["random-Hopper-v5-s3", "random-Hopper-v5-s1"]
+    assert names[2:6] == ["td3-base-Hopper-v5-s3", "td3-erm-Hopper-v5-s3",
+                          "sac-base-Hopper-v5-s3", "sac-erm-Hopper-v5-s3"]
+    assert all(c.out == tmp_path / c.name and not c.progress for c in cfgs)
+    erm = cfgs[3]
+    assert (erm.replay, erm.explore, erm.total_steps, erm.eval_every) == ("erm", "an2n", 5000, 500)
+    assert (erm.an2n.gate, erm.an2n.tau_sim) == ("threshold", 0.9)
+
+
+@pytest.mark.parametrize("raw, message", [
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "colour": 1}, "unknown key(s) colour"),
+    ({"algos": ["ppo"], "envs": ["Hopper-v5"]}, "unknown algorithm(s) ppo"),
+    ({"algos": ["td3"], "variants": ["per"], "envs": ["Hopper-v5"]}, "unknown variant(s) per"),
+    ({"algos": ["td3"], "envs": []}, "needs at least one env"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": ["a"]}, "seeds must be integers"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"lr_actor": 1}},
+     "unknown setting 'lr_actor'"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"seed": 1}}, "may not set seed"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"total_steps": -5}},
+     "--total-steps must be a positive integer"),
+    ({"algos": ["td3"], "envs": ["NoSuchEnv-v0"]}, "unknown env 'NoSuchEnv-v0'"),
+])
+def test_bad_grids_are_refused_with_a_reason(tmp_path, raw, message):
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        expand(parse_grid(raw), tmp_path)
+
+
+def test_bad_set_and_bad_toml(tmp_path):
+    with pytest.raises(ConfigError, match="--set needs KEY=VALUE"):
+        apply_settings(parse_grid({"algos": ["td3"], "envs": ["Hopper-v5"]}), ["total_steps"])
+    (tmp_path / "g.toml").write_text("algos = [td3\n")
+    with pytest.raises(ConfigError, match="is not valid TOML"):
+        load_grid(None, tmp_path / "g.toml")
+    with pytest.raises(ConfigError, match="exactly one of"):
+        load_grid(None, None)
+
+
+def test_plan_skips_done_restarts_unfinished_refuses_others(tmp_path):
+    grid = parse_grid({"algos": ["td3"], "envs": ["Pendulum-v1"], "seeds": [0, 1, 2, 3],
+                       "overrides": TINY})
+    cfgs = expand(grid, tmp_path)
+    for cfg in cfgs[:2]:  # seed 0 done, seed 1 unfinished
+        cfg.run_dir().mkdir()
+        results.write_config(cfg.run_dir(), to_dict(cfg), cfg.name, cfg.variant, 3, 1)
+    results.mark_done(cfgs[0].run_dir())
+    p = plan(cfgs)
+    assert [c.name for c in p.done] == [cfgs[0].name]
+    assert [c.name for c in p.restart] == [cfgs[1].name]
+    assert [c.seed for c in p.todo] == [1, 2, 3] and p.todo[0].overwrite
+    cfgs[3].run_dir().mkdir()
+    (cfgs[3].run_dir() / "notes.txt").write_text("mine")
+    with pytest.raises(RunDirError, match="not empty and holds no ermrl run"):
+        plan(cfgs)
+    changed = expand(apply_settings(grid, ["total_steps=800"]), tmp_path)
+    with pytest.raises(RunDirError, match=r"holds a run with other settings \(total_steps\)"):
+        plan(changed)
+
+
+def test_sweep_then_report_end_to_end_with_two_workers(tmp_path):
+    grid = write_grid(tmp_path / "grid.toml", algos=["td3"], variants=["base", "erm"],
+                      envs=["Pendulum-v1", "InvertedPendulum-v5"], seeds=[0, 1], random=True)
+    out = tmp_path / "runs"
+    r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "12 runs, 0 already done" in r.stdout
+    assert "12 done, 0 skipped (already done), 0 failed" in r.stdout
+    assert all(results.is_done(out / n) for n in json.loads((out / "sweep.json").read_text())["runs"])
+    before = snapshot(out)
+    again = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
+    assert again.returncode == 0 and "0 done, 12 skipped (already done), 0 failed" in again.stdout
+    assert snapshot(out).keys() == before.keys()
+
+    rep = tmp_path / "report"
+    code = ("import sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
+            "assert 'jax' not in sys.modules, 'report imported jax'; sys.exit(rc)")
+    import subprocess
+    import sys
+    p = subprocess.run([sys.executable, "-c", code, "report", str(out), "--out", str(rep),
+                        "--reps", "200"], capture_output=True, text=True)
+    assert p.returncode == 0, p.stdout + p.stderr
+    html = (rep / "report.html").read_text()
+    pngs = sorted(f.name for f in rep.glob("*.png"))
+    assert {"curves_td3.png", "all_Pendulum-v1.png", "all_InvertedPendulum-v5.png", "iqm.png",
+            "fig2_sampler.png"} <= set(pngs)
+    for png in pngs:
+        assert f'alt="{png}"' in html and (rep / png.replace(".png", ".svg")).is_file()
+    for name in ("table1_final", "table1_mean_all"):
+        for ext in ("md", "csv", "tex"):
+            assert (rep / f"{name}.{ext}").is_file()
+    assert "TD3+ERM" in (rep / "table1_final.md").read_text()
+    assert "TD3+ERM &gt; TD3" in html or "TD3+ERM > TD3" in html
+
+
+def test_a_run_that_raises_is_reported_and_the_others_finish(tmp_path):
+    grid = write_grid(tmp_path / "grid.toml", algos=[], envs=["custom_env:Exploding",
+                      "Pendulum-v1"], seeds=[0], random=True,
+                      overrides={"total_steps": 200, "eval_every": 100, "eval_episodes": 1})
+    out = tmp_path / "runs"
+    import subprocess
+    import sys
+    exe = Path(sys.executable).with_name("ermrl")
+    r = subprocess.run([str(exe), "sweep", "--file", str(grid), "--out", str(out)],
+                       capture_output=True, text=True, env={**os.environ, **env_with_tests()})
+    assert r.returncode == 1
+    assert "1 done, 0 skipped (already done), 1 failed" in r.stdout
+    assert "failed random-custom_env_Exploding-s0: error: RuntimeError: the env exploded on " \
+           "purpose" in r.stdout
+    assert results.is_done(out / "random-Pendulum-v1-s0")
+    assert not results.is_done(out / "random-custom_env_Exploding-s0")
+
+
+def test_ray_task_ships_files_back_when_the_node_cannot_see_the_folder(tmp_path):
+    grid = parse_grid({"algos": [], "envs": ["Pendulum-v1"], "random": True,
+                       "overrides": {"total_steps": 100, "eval_every": 100, "eval_episodes": 1}})
+    (cfg,) = expand(grid, tmp_path / "driver-only")
+    rc, error, files = ray_task(to_dict(cfg), cfg.name, str(tmp_path / "elsewhere"), "token")
+    assert (rc, error) == (0, "")
+    assert {"config.json", "eval.csv", "DONE", "../_sweep/random-Pendulum-v1-s0.log"} <= set(files)
+
+
+def test_ray_backend_on_a_local_two_cpu_instance(tmp_path):
+    pytest.importorskip("ray")
+    grid = write_grid(tmp_path / "grid.toml", algos=["td3"], variants=["base"],
+                      envs=["Pendulum-v1"], seeds=[0, 1], random=True)
+    out = tmp_path / "runs"
+    r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--backend", "ray",
+              "--workers", "2")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "4 done, 0 skipped (already done), 0 failed" in r.stdout
+    for name in ("td3-base-Pendulum-v1-s0", "td3-base-Pendulum-v1-s1", "random-Pendulum-v1-s1"):
+        assert results.is_done(out / name)
+        assert len(results.read_csv(out / name / "eval.csv")) == 3  # steps 0, 200, 400
