@@ -39,6 +39,14 @@ def _band(ax: plt.Axes, evals: pd.DataFrame, names: list[str], text: str, colour
     ax.fill_between(ev.index, m - s, m + s, color=ax.lines[-1].get_color(), alpha=0.2)
 
 
+def _finish(ax: plt.Axes, title: str) -> None:
+    ax.set(title=title, xlabel="environment steps", ylabel="evaluation return")
+    if ax.lines:
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no finished runs", ha="center", transform=ax.transAxes)
+
+
 def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
     """Per algorithm: one panel per env, each variant against the base (Figures 4-6); per env:
     every row on one task (Figure 7a). Finished runs only."""
@@ -50,8 +58,7 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
             for (variant, lab), g in done[(done.algo == algo) & (done.env == env)].groupby(
                     ["variant", "label"], sort=False):
                 _band(ax, evals, list(g.name), lab, COLOURS.get(variant))
-            ax.set(title=env, xlabel="environment steps", ylabel="evaluation return")
-            ax.legend(fontsize=8)
+            _finish(ax, env)
         save(fig, out, f"curves_{algo}")
         figs.append((f"curves_{algo}", f"{algo.upper()} with and without ERM: mean ± std over "
                                        "seeds of the deterministic evaluation return"))
@@ -59,8 +66,7 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
         fig, ax = plt.subplots(figsize=(6, 4))
         for lab, g in done[done.env == env].groupby("label", sort=False):
             _band(ax, evals, list(g.name), lab, None)
-        ax.set(title=env, xlabel="environment steps", ylabel="evaluation return")
-        ax.legend(fontsize=8)
+        _finish(ax, env)
         stem = f"all_{env.replace(':', '_').replace('/', '_')}"
         save(fig, out, stem)
         figs.append((stem, f"Every algorithm and variant on {env} (the paper's Figure 7a)"))
