@@ -24,6 +24,7 @@ USAGE = """usage: ermrl <command> [options]
 
 commands:
   train      train one run (DDPG, TD3 or SAC; --erm for the paper's method)
+  resume     continue a stopped or killed run from its last checkpoint, exactly
   evaluate   re-evaluate the saved policy of a run folder
   sweep      run a grid of runs (--preset quick|paper or --file GRID.toml), locally or on Ray
   report     tables, confidence intervals, curves and report.html from a folder of runs
@@ -73,13 +74,33 @@ def cmd_train(args: Sequence[str]) -> int:
     cfg = parse(RunConfig, expand_shorthands(args), "ermrl train")
     from ermrl.loop import run
 
-    run_dir = run(cfg)
+    return _done(run(cfg))
+
+
+def _done(run_dir: Path) -> int:
     from ermrl import results
 
     rows = results.read_csv(run_dir / results.EVAL)
+    n = len([k for k in rows[-1] if k.startswith("return_")])
     print(f"done: {run_dir}  final eval return {float(rows[-1]['mean_return']):.1f} "
-          f"(mean of {cfg.eval_episodes} episodes at step {rows[-1]['step']})")
+          f"(mean of {n} episodes at step {rows[-1]['step']})")
     return 0
+
+
+@dataclasses.dataclass(frozen=True)
+class ResumeArgs:
+    """Continue a stopped (SIGINT/SIGTERM), killed or crashed run from its last checkpoint; the
+    result is the same, digit for digit, as if the run had never stopped."""
+
+    run_dir: tyro.conf.Positional[Path]
+    """The run folder."""
+
+
+def cmd_resume(args: Sequence[str]) -> int:
+    a = parse(ResumeArgs, args, "ermrl resume")
+    from ermrl.loop import resume
+
+    return _done(resume(a.run_dir))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -127,7 +148,8 @@ def cmd_report(args: Sequence[str]) -> int:
 
 
 COMMANDS: dict[str, Callable[[Sequence[str]], int]] = {
-    "train": cmd_train, "evaluate": cmd_evaluate, "sweep": cmd_sweep, "report": cmd_report}
+    "train": cmd_train, "resume": cmd_resume, "evaluate": cmd_evaluate, "sweep": cmd_sweep,
+    "report": cmd_report}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -174,6 +174,11 @@ class RunConfig:
     """Also log to TensorBoard (needs the 'tensorboard' extra)."""
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
+    checkpoint_every: int = 50_000
+    """Write a checkpoint at the first episode boundary after every this many steps (and on
+    SIGINT/SIGTERM); 0 turns the periodic ones off. `ermrl resume` continues from it exactly."""
+    keep_checkpoint: bool = False
+    """Keep the last checkpoint (replay buffers included) after the run finishes."""
     record_states: tuple[int, ...] = ()
     """Save the evaluation states and their Q values at the first evaluation at or after each
     of these steps (states/step_<t>.npz; the paper's Figure 1 diagnostic)."""
@@ -235,6 +240,8 @@ def validate(cfg: RunConfig) -> None:
     _check(c.sac.init_alpha > 0, "sac.init_alpha", f"must be > 0, got {c.sac.init_alpha}")
     _check(c.sac.log_std_min < c.sac.log_std_max, "sac.log_std_min",
            "must be below --sac.log-std-max")
+    _check(c.checkpoint_every >= 0, "checkpoint_every",
+           f"must be >= 0 (0 turns periodic checkpoints off), got {c.checkpoint_every}")
     _check(all(s >= 0 for s in c.record_states), "record_states",
            f"needs steps >= 0, got {list(c.record_states)}")
     _check(c.algo != "random" or (c.replay, c.explore) == VARIANTS["base"], "algo",

@@ -95,6 +95,13 @@ class DilemmaMemory:
         self.ptr = (self.ptr + len(unit)) % self.capacity
         self.size = min(self.size + len(unit), self.capacity)
 
+    def state(self) -> dict:
+        return {"cols": self.cols[:, : self.size], "ptr": self.ptr, "size": self.size}
+
+    def restore(self, s: dict) -> None:
+        self.ptr, self.size = int(s["ptr"]), int(s["size"])
+        self.cols[:, : self.size] = s["cols"]
+
     def similarity(self, s: np.ndarray) -> float:
         """Cosine similarity to the nearest stored row; -inf when empty; 0 for s = 0."""
         if self.size == 0:

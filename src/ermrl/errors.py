@@ -17,3 +17,17 @@ class EnvError(ErmrlError):
 
 class RunDirError(ErmrlError):
     """The run folder is missing, corrupt, or already holds a run."""
+
+
+class NonFiniteError(ErmrlError):
+    """Training produced NaN or inf; the last good checkpoint is kept."""
+
+    exit_code = 3
+
+
+class Stopped(ErmrlError):
+    """SIGINT or SIGTERM: the run wrote a checkpoint and stopped; `ermrl resume` continues it."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.exit_code = 128 + signum

@@ -16,7 +16,15 @@ from ermrl.config import AN2NConfig, ERMConfig
 from ermrl.dilemma import DilemmaMemory, Episode, QFn, ValueFn, select_dilemma_states
 
 
-class GaussianNoise:
+class Stateless:
+    def state(self) -> dict:
+        return {}
+
+    def restore(self, s: dict) -> None:
+        pass
+
+
+class GaussianNoise(Stateless):
     """DDPG/TD3 baseline: a = clip(mu + N(0, std^2), -1, 1)."""
 
     def __init__(self, std: float) -> None:
@@ -26,7 +34,7 @@ class GaussianNoise:
         return np.clip(loc + self.std * rng.standard_normal(loc.shape), -1.0, 1.0), False
 
 
-class PolicySample:
+class PolicySample(Stateless):
     """SAC baseline: a = tanh(mean + std * xi)."""
 
     def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
@@ -43,6 +51,12 @@ class RunningMean:
         self.n += 1
         self.mean += (x - self.mean) / self.n
 
+    def state(self) -> dict:
+        return {"mean": self.mean, "n": self.n}
+
+    def restore(self, s: dict) -> None:
+        self.mean[:], self.n = s["mean"], int(s["n"])
+
 
 class KeyGate:
     """Threshold gate sim >= tau, or quantile gate: sim in the top f of the recent window.
@@ -58,6 +72,14 @@ class KeyGate:
         self.cfg, self.erm = cfg, erm
         self.window = np.zeros(cfg.quantile_window)
         self.filled, self.ptr, self.since, self.q = 0, 0, 0, np.inf
+
+    def state(self) -> dict:
+        return {"window": self.window[: self.filled], "filled": self.filled, "ptr": self.ptr,
+                "since": self.since, "q": float(self.q)}
+
+    def restore(self, s: dict) -> None:
+        self.filled, self.ptr, self.since = int(s["filled"]), int(s["ptr"]), int(s["since"])
+        self.window[: self.filled], self.q = s["window"], float(s["q"])
 
     def fraction(self, progress: float) -> float:
         if self.cfg.target_fraction is not None:
@@ -90,6 +112,18 @@ class AN2N:
         self.gate = KeyGate(cfg, erm)
         self.obs_mean = RunningMean(obs_dim) if cfg.center else None
         self.last_sim = -np.inf
+
+    def state(self) -> dict:
+        s = {"memory": self.memory.state(), "gate": self.gate.state(),
+             "last_sim": float(self.last_sim)}
+        return s if self.obs_mean is None else {**s, "obs_mean": self.obs_mean.state()}
+
+    def restore(self, s: dict) -> None:
+        self.memory.restore(s["memory"])
+        self.gate.restore(s["gate"])
+        self.last_sim = float(s["last_sim"])
+        if self.obs_mean is not None:
+            self.obs_mean.restore(s["obs_mean"])
 
     def _center(self, x: np.ndarray) -> np.ndarray:
         return x if self.obs_mean is None else x - self.obs_mean.mean

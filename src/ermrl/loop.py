@@ -7,6 +7,8 @@ a submodule of the same name once imported.)
 from __future__ import annotations
 
 import io
+import signal
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -16,11 +18,11 @@ import jax.numpy as jnp
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from ermrl import results
+from ermrl import checkpoint, results
 from ermrl.algos import make_agent
 from ermrl.config import RunConfig, to_dict, validate
 from ermrl.envs import action_bounds, env_dims, make_env
-from ermrl.errors import ConfigError
+from ermrl.errors import ConfigError, NonFiniteError, Stopped
 from ermrl.evaluate import episode_returns, evaluate
 from ermrl.explore import AN2N, make_explorer
 from ermrl.policy import FILENAME, save_policy, write_bytes_atomic
@@ -37,9 +39,11 @@ def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
 
 
 class Run:
-    """Everything one run holds: envs, agent state, replay, exploration, logs."""
+    """Everything one run holds: envs, agent state, replay, exploration, logs.
 
-    def __init__(self, cfg: RunConfig) -> None:
+    `resume=True` continues the run in cfg.run_dir() from its checkpoint (checkpoint.py)."""
+
+    def __init__(self, cfg: RunConfig, resume: bool = False) -> None:
         validate(cfg)
         if cfg.tensorboard:
             try:
@@ -51,8 +55,21 @@ class Run:
         self.env = make_env(cfg.env, cfg.max_episode_steps)
         self.eval_env = make_env(cfg.env, cfg.max_episode_steps)
         self.run_dir = cfg.run_dir()
-        results.create_run_dir(self.run_dir, cfg.overwrite)  # only once every check has passed
         obs_dim, self.act_dim = env_dims(self.env)
+        saved = checkpoint.load_for(self.run_dir, cfg, obs_dim, self.act_dim) if resume else None
+        # Every check has passed: only now is the folder locked and written.
+        if saved is None:
+            self.lock = results.create_run_dir(self.run_dir, cfg.overwrite)
+        else:
+            self.lock = results.RunLock(self.run_dir).acquire()
+        try:
+            self._build(obs_dim, saved)
+        except BaseException:
+            self.lock.release()
+            raise
+
+    def _build(self, obs_dim: int, saved: Any) -> None:
+        cfg = self.cfg
         self.agent = make_agent(cfg, obs_dim, self.act_dim)
         self.replay = make_replay(cfg, obs_dim, self.act_dim)
         self.explorer = make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim,
@@ -61,16 +78,26 @@ class Run:
         self.state = self.agent.init(jax.random.PRNGKey(cfg.seed))
         self.obs, _ = self.env.reset(seed=cfg.seed)
         self.eval_env.reset(seed=cfg.seed + 100)
-        results.write_config(self.run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim,
-                             self.act_dim)
-        self.eval_log = results.CsvLog(self.run_dir / results.EVAL,
-                                       results.eval_columns(cfg.eval_episodes))
-        self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns())
-        self.tb = _tensorboard(cfg, self.run_dir)
-        self.window: dict[str, Any] = {"metrics": [], "key_batch": [], "key_gen": 0, "sims": [],
-                                       "returns": [], "t0": time.perf_counter(), "t_start": 0}
+        self.env_rng: dict | None = None  # the train env's RNG just before its latest reset
+        self.window: dict[str, Any] = {"metrics": [], "update_steps": [], "key_batch": [],
+                                       "key_gen": 0, "sims": [], "returns": [],
+                                       "t0": time.perf_counter(), "t_start": 0}
         self.episodes, self.ep_return, self.last_eval = 0, 0.0, float("nan")
         self.to_record = sorted(cfg.record_states)
+        self.t, self.at_boundary, self.stop_signal = 0, True, 0
+        offsets: dict[str, int | None] = {"eval": None, "train": None}
+        if saved is None:
+            results.write_config(self.run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim,
+                                 self.act_dim)
+        else:
+            offsets = checkpoint.restore(self, *saved)
+        self.eval_log = results.CsvLog(self.run_dir / results.EVAL,
+                                       results.eval_columns(cfg.eval_episodes), offsets["eval"])
+        self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns(),
+                                        offsets["train"])
+        self.tb = _tensorboard(cfg, self.run_dir)
+        every = cfg.checkpoint_every
+        self.next_checkpoint = (self.t // every + 1) * every if every else None
 
     def _train_columns(self) -> list[str]:
         cols = ["step", "episodes", "episode_return", "steps_per_sec", *self.agent.metric_names]
@@ -110,6 +137,8 @@ class Run:
             return self.rng.uniform(-1.0, 1.0, self.act_dim), False
         loc, scale = jax.device_get(self.agent.behaviour(self.state, jnp.asarray(self.obs)))
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
+        if not np.all(np.isfinite(action)):
+            self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
         if isinstance(self.explorer, AN2N):
             self.window["sims"].append(self.explorer.last_sim)
         return action, key
@@ -122,9 +151,11 @@ class Run:
         self.window["key_gen"] += int(key)
         self.ep_return += float(reward)
         self.obs = next_obs
-        if terminated or truncated:
+        self.at_boundary = bool(terminated or truncated)
+        if self.at_boundary:
             self.window["returns"].append(self.ep_return)
             self.episodes, self.ep_return = self.episodes + 1, 0.0
+            self.env_rng = checkpoint.rng_state(self.env.unwrapped.np_random)
             self.obs, _ = self.env.reset()
 
     def update(self, t: int) -> None:
@@ -132,10 +163,12 @@ class Run:
                                              t / self.cfg.total_steps)
         self.state, metrics = self.agent.update(self.state, batch)
         self.window["metrics"].append(metrics)
+        self.window["update_steps"].append(t)
         self.window["key_batch"].append(float(from_key.mean()))
 
     # -- logging ---------------------------------------------------------------------------------
     def log_train(self, t: int) -> None:
+        self.check_finite()
         w, now = self.window, time.perf_counter()
         steps = t - w["t_start"]
         row: dict[str, Any] = {"step": t, "episodes": self.episodes,
@@ -160,21 +193,59 @@ class Run:
             for k, v in row.items():
                 if k != "step" and isinstance(v, float | int):
                     self.tb.add_scalar(f"train/{k}", v, t)
-        self.window.update(metrics=[], key_batch=[], key_gen=0, sims=[], returns=[], t0=now,
-                           t_start=t)
+        self.window.update(metrics=[], update_steps=[], key_batch=[], key_gen=0, sims=[],
+                           returns=[], t0=now, t_start=t)
+
+    # -- guards and checkpoints ------------------------------------------------------------------
+    def fail(self, what: str) -> None:
+        if (self.run_dir / checkpoint.FILENAME).is_file():
+            then = (f"the last good checkpoint (step {checkpoint.saved_step(self.run_dir)}) is "
+                    f"kept: fix the cause, then 'ermrl resume {self.run_dir}'")
+        else:
+            then = "no checkpoint was written yet: fix the cause and train again with --overwrite"
+        raise NonFiniteError(f"{what}; {then}")
+
+    def check_finite(self) -> None:
+        """Losses of the current window (naming the first bad step) and every parameter."""
+        w = self.window
+        if w["metrics"]:
+            stacked = jax.device_get(jax.tree.map(lambda *xs: jnp.stack(xs), *w["metrics"]))
+            for k, v in stacked.items():
+                # TD3 reports actor_loss = NaN on the updates that do not move the actor.
+                skipped = self.cfg.algo == "td3" and k == "actor_loss"
+                bad = np.flatnonzero(np.isinf(v) if skipped else ~np.isfinite(v))
+                if bad.size:
+                    self.fail(f"non-finite {k} ({v[bad[0]]}) at step {w['update_steps'][bad[0]]}")
+        if not bool(_all_finite(self.state)):
+            leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(self.state))[0]
+            name = next(jax.tree_util.keystr(p) for p, x in leaves
+                        if np.issubdtype(x.dtype, np.floating) and not np.isfinite(x).all())
+            self.fail(f"non-finite parameter {name} at step {self.t}")
+
+    def checkpoint(self, t: int) -> None:
+        self.check_finite()  # a checkpoint is always a good one
+        checkpoint.save(self, t)
+        every = self.cfg.checkpoint_every
+        self.next_checkpoint = (t // every + 1) * every if every else None
 
     def finish(self) -> None:
+        self.check_finite()
         lo, hi = action_bounds(self.env)
         save_policy(self.run_dir / FILENAME, self.agent.actor_params(self.state),
                     algo=self.cfg.algo, act_dim=self.act_dim, action_low=lo, action_high=hi)
-        self.close()
+        self.eval_log.close()
+        self.train_log.close()
         results.mark_done(self.run_dir)
+        if not self.cfg.keep_checkpoint:
+            (self.run_dir / checkpoint.FILENAME).unlink(missing_ok=True)
+        self.close()
 
     def close(self) -> None:
         self.eval_log.close()
         self.train_log.close()
         if self.tb is not None:
             self.tb.close()
+        self.lock.release()
 
 
 def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
@@ -208,22 +279,63 @@ def run_random(cfg: RunConfig) -> Path:
     return run_dir
 
 
-def run(cfg: RunConfig) -> Path:
-    """Train one run end to end; returns the run folder."""
+@jax.jit
+def _all_finite(tree: Any) -> jax.Array:
+    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
+
+
+def run(cfg: RunConfig, resume: bool = False) -> Path:
+    """Train one run end to end (or continue it from its checkpoint); returns the run folder."""
     if cfg.algo == "random":
         return run_random(cfg)
     # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
     # XLA computes on (docs/benchmarks.md, cost of ERM + AN2N).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run(cfg)
+        return _run(Run(cfg, resume))
 
 
-def _run(cfg: RunConfig) -> Path:
-    r = Run(cfg)
+def resume(run_dir: Path) -> Path:
+    """Continue a stopped or killed run from its last checkpoint (`ermrl resume`)."""
+    return run(checkpoint.config_of(Path(run_dir)), resume=True)
+
+
+class _StopOnSignal:
+    """SIGINT/SIGTERM ask the run to checkpoint at the next episode boundary and stop; a second
+    signal stops it at once (the default handlers are back)."""
+
+    def __init__(self, r: Run) -> None:
+        self.r = r
+        self.old: dict[int, Any] = {}
+
+    def __enter__(self) -> None:
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.old[sig] = signal.signal(sig, self.handle)
+
+    def handle(self, signum: int, frame: Any) -> None:
+        self.r.stop_signal = signum
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+
+
+def _run(r: Run) -> Path:
+    cfg = r.cfg
     T, warmup = cfg.total_steps, cfg.warmup_steps
     try:
-        with Progress(T, enabled=cfg.progress) as bar:
-            for t in range(T):
+        with _StopOnSignal(r), Progress(T, enabled=cfg.progress) as bar:
+            for t in range(r.t, T):
+                r.t = t
+                if r.at_boundary and (r.stop_signal or (r.next_checkpoint or T) <= t):
+                    r.checkpoint(t)
+                    if r.stop_signal:
+                        name = signal.Signals(r.stop_signal).name
+                        raise Stopped(f"stopped by {name} at step {t}; checkpoint written: "
+                                      f"continue with 'ermrl resume {r.run_dir}'", r.stop_signal)
                 if t % cfg.eval_every == 0:
                     r.evaluate(t)
                 r.env_step(t)
@@ -232,10 +344,11 @@ def _run(cfg: RunConfig) -> Path:
                 if (t + 1) % cfg.log_every == 0:
                     r.log_train(t + 1)
                 bar.advance(t + 1, r.last_eval)
+            r.t = T
             r.evaluate(T, observe=False)
             bar.advance(T, r.last_eval)
+        r.finish()
     except BaseException:
         r.close()
         raise
-    r.finish()
     return r.run_dir

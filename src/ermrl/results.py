@@ -11,8 +11,12 @@
 from __future__ import annotations
 
 import csv
+import fcntl
 import json
+import os
 import shutil
+import socket
+import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -21,6 +25,7 @@ from ermrl.errors import RunDirError
 from ermrl.policy import write_bytes_atomic
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
+LOCK = "LOCK"
 PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
 
 
@@ -44,16 +49,51 @@ def check_run_dir(path: Path, overwrite: bool) -> None:
         if not overwrite:
             raise RunDirError(f"'{path}' already holds a run; pass --overwrite to replace it or "
                               "choose another --out")
-    elif any(path.iterdir()):
+    elif any(p.name != LOCK for p in path.iterdir()):
         raise RunDirError(f"--out '{path}' is not empty and holds no ermrl run; choose an empty "
                           "or new folder")
 
 
-def create_run_dir(path: Path, overwrite: bool) -> None:
+class RunLock:
+    """One writer per run folder: an exclusive flock on <run>/LOCK. The OS drops the lock when
+    its process dies, so a stale LOCK file left by a killed run is simply taken over; the file's
+    text names the holder for the refusal message."""
+
+    def __init__(self, run_dir: Path) -> None:
+        self.run_dir, self.fd = Path(run_dir), -1
+
+    def acquire(self) -> RunLock:
+        fd = os.open(self.run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
+            os.close(fd)
+            raise RunDirError(f"'{self.run_dir}' is being written by {holder}; wait for it to "
+                              "finish or stop it first") from None
+        os.ftruncate(fd, 0)
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S")
+        os.write(fd, f"ermrl pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode())
+        self.fd = fd
+        return self
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            (self.run_dir / LOCK).unlink(missing_ok=True)
+            os.close(self.fd)
+            self.fd = -1
+
+
+def create_run_dir(path: Path, overwrite: bool) -> RunLock:
+    """Check, lock, then (with overwrite) empty the folder: a run in progress is never deleted."""
     check_run_dir(path, overwrite)
-    if path.exists() and overwrite:
-        shutil.rmtree(path)
     path.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(path).acquire()
+    if overwrite:
+        for child in path.iterdir():
+            if child.name != LOCK:
+                shutil.rmtree(child) if child.is_dir() else child.unlink()
+    return lock
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
@@ -88,10 +128,16 @@ def is_done(run_dir: Path) -> bool:
 
 
 class CsvLog:
-    """Append-only CSV with a fixed header; each row is flushed so a crash loses at most one."""
+    """Append-only CSV with a fixed header; each row is flushed so a crash loses at most one.
 
-    def __init__(self, path: Path, columns: list[str]) -> None:
+    `truncate_to` (a resume) first cuts the file back to the byte offset a checkpoint recorded,
+    so rows written after that checkpoint are written again, never twice."""
+
+    def __init__(self, path: Path, columns: list[str], truncate_to: int | None = None) -> None:
         self.columns = columns
+        if truncate_to is not None:
+            with path.open("r+b") as f:
+                f.truncate(truncate_to)
         self.file = path.open("a", newline="")
         self.writer = csv.DictWriter(self.file, columns, extrasaction="ignore")
         if self.file.tell() == 0:
@@ -100,6 +146,9 @@ class CsvLog:
     def row(self, values: dict[str, Any]) -> None:
         self.writer.writerow({k: _fmt(v) for k, v in values.items()})
         self.file.flush()
+
+    def tell(self) -> int:
+        return self.file.tell()
 
     def close(self) -> None:
         self.file.close()

@@ -28,7 +28,7 @@ else:  # pragma: no cover
 PRESETS = ("quick", "paper")
 MANIFEST = "sweep.json"
 # Fields that say where or how a run is shown, not what it computes.
-COSMETIC = ("out", "overwrite", "progress", "tensorboard")
+COSMETIC = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every", "keep_checkpoint")
 
 
 @dataclass(frozen=True)

@@ -28,6 +28,12 @@ class SingleReplay:
     def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
         self.storage.add(obs, action, reward, next_obs, terminated)
 
+    def state(self) -> dict:
+        return {"storage": self.storage.state()}
+
+    def restore(self, s: dict) -> None:
+        self.storage.restore(s["storage"])
+
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> tuple[Batch, np.ndarray]:
         ranks = self.sampler(len(self.storage), n, rng)
         return self.storage.gather(ranks), np.zeros(n, bool)
@@ -65,6 +71,13 @@ class DualReplay:
 
     def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
         (self.key if key else self.non).add(obs, action, reward, next_obs, terminated)
+
+    def state(self) -> dict:
+        return {"key": self.key.state(), "non": self.non.state()}
+
+    def restore(self, s: dict) -> None:
+        self.key.restore(s["key"])
+        self.non.restore(s["non"])
 
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> tuple[Batch, np.ndarray]:
         n1 = key_count(self.cfg, progress, n, len(self.key), len(self.non))

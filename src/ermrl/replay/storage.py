@@ -42,6 +42,19 @@ class Storage:
         self.ptr = (i + 1) % self.capacity
         self.count += 1
 
+    def state(self) -> dict:
+        """What a checkpoint needs: the filled rows (in slot order) and the two counters."""
+        n = len(self)
+        return {"obs": self.obs[:n], "action": self.action[:n], "reward": self.reward[:n],
+                "next_obs": self.next_obs[:n], "terminated": self.terminated[:n],
+                "ptr": self.ptr, "count": self.count}
+
+    def restore(self, s: dict) -> None:
+        n = len(s["reward"])
+        for k in ("obs", "action", "reward", "next_obs", "terminated"):
+            getattr(self, k)[:n] = s[k]
+        self.ptr, self.count = int(s["ptr"]), int(s["count"])
+
     def slots(self, ranks: np.ndarray) -> np.ndarray:
         """Ring slot of each recency rank (0 = newest, len-1 = oldest)."""
         return (self.ptr - 1 - ranks) % self.capacity

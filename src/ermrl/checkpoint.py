@@ -1,0 +1,241 @@
+"""Checkpoints for exact resume: one safetensors file, no pickle, written atomically.
+
+`checkpoint.safetensors` in the run folder holds, as tensors, the agent state (networks, targets,
+optimiser states, SAC's temperature, the JAX key), both replay buffers, the dilemma memory, the
+key gate's window and the current observation; and, as JSON in the safetensors metadata, the
+step, counters, every numpy RNG state (the run's, the training env's, the eval env's), the log
+files' byte offsets, the train.csv window being averaged, the format version and a SHA-256 of
+every tensor. It is written through a temporary file, fsync and rename, so the previous
+checkpoint stays in place until the new one is complete.
+
+Checkpoints are taken at episode boundaries, just after the training env was reset: the env's
+state is then a function of its RNG state before that reset, so resuming replays that one reset
+instead of having to save simulator internals (any env whose reset depends only on its
+`np_random` resumes exactly; MuJoCo's and the classic-control envs do).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from ermrl import results
+from ermrl.config import RunConfig, from_dict, to_dict
+from ermrl.errors import RunDirError
+from ermrl.policy import write_bytes_atomic
+
+FORMAT = 1
+FILENAME = "checkpoint.safetensors"
+# Fields that may differ between a checkpoint and the config it resumes with: where the run is
+# and how it is shown, never what it computes.
+RESUME_FREE = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every",
+               "keep_checkpoint")
+log = logging.getLogger("ermrl")
+
+
+class CheckpointError(RunDirError):
+    pass
+
+
+# -- nested component state <-> (flat tensors, JSON) -------------------------------------------
+def split(tree: Any, prefix: str = "") -> tuple[dict[str, np.ndarray], Any]:
+    """Arrays go to a flat dict under '/'-joined keys; everything else stays as JSON."""
+    if isinstance(tree, dict):
+        arrays: dict[str, np.ndarray] = {}
+        meta = {}
+        for k, v in tree.items():
+            a, meta[k] = split(v, f"{prefix}{k}/")
+            arrays.update(a)
+        return arrays, meta
+    if isinstance(tree, np.ndarray):
+        return {prefix[:-1]: tree}, {"__array__": prefix[:-1]}
+    return {}, tree
+
+
+def join(meta: Any, arrays: dict[str, np.ndarray]) -> Any:
+    if isinstance(meta, dict):
+        if set(meta) == {"__array__"}:
+            return arrays[meta["__array__"]]
+        return {k: join(v, arrays) for k, v in meta.items()}
+    return meta
+
+
+def pytree_arrays(tree: Any, prefix: str) -> dict[str, np.ndarray]:
+    leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(tree))[0]
+    return {f"{prefix}{jax.tree_util.keystr(p)}": np.asarray(x) for p, x in leaves}
+
+
+def restore_pytree(template: Any, arrays: dict[str, np.ndarray], prefix: str) -> Any:
+    """The template's structure with the saved leaves; shapes and dtypes must match."""
+    leaves, treedef = jax.tree_util.tree_flatten_with_path(template)
+    out = []
+    for path, leaf in leaves:
+        key = f"{prefix}{jax.tree_util.keystr(path)}"
+        if key not in arrays:
+            raise CheckpointError(f"the checkpoint has no '{key}': it was written by another "
+                                  "algorithm or network size")
+        a = arrays[key]
+        if a.shape != leaf.shape or a.dtype != leaf.dtype:
+            raise CheckpointError(f"the checkpoint's '{key}' is {a.dtype}{list(a.shape)}, the run "
+                                  f"needs {leaf.dtype}{list(leaf.shape)}")
+        out.append(jax.numpy.asarray(a))
+    return jax.tree_util.tree_unflatten(treedef, out)
+
+
+# -- RNG states ----------------------------------------------------------------------------------
+def rng_state(gen: np.random.Generator) -> dict[str, Any]:
+    return gen.bit_generator.state
+
+
+def make_rng(state: dict[str, Any]) -> np.random.Generator:
+    gen = np.random.Generator(getattr(np.random, state["bit_generator"])())
+    gen.bit_generator.state = state
+    return gen
+
+
+# -- the file ----------------------------------------------------------------------------------
+def _digest(arrays: dict[str, np.ndarray]) -> str:
+    h = hashlib.sha256()
+    for k in sorted(arrays):
+        a = np.asarray(arrays[k], order="C")
+        h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def write(run_dir: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> None:
+    from safetensors.numpy import save
+
+    arrays = {k: np.asarray(v, order="C") for k, v in arrays.items()}
+    header = json.dumps({**meta, "format": FORMAT, "sha256": _digest(arrays)})
+    write_bytes_atomic(run_dir / FILENAME, save(arrays, metadata={"ermrl": header}))
+    fd = os.open(run_dir, os.O_RDONLY)  # make the rename itself durable
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """(tensors, meta) of a run's checkpoint; any damage is one clear CheckpointError."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(run_dir) / FILENAME
+    if not path.is_file():
+        raise CheckpointError(f"'{run_dir}' has no checkpoint ({FILENAME}): the run stopped "
+                              "before its first one; start it again with 'ermrl train ... "
+                              "--overwrite'")
+    try:
+        with safe_open(str(path), framework="numpy") as f:
+            header = (f.metadata() or {})["ermrl"]
+            arrays = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not a dict)
+        meta = json.loads(header)
+    except (SafetensorError, KeyError, ValueError, OSError) as e:
+        raise CheckpointError(f"'{path}' is truncated or corrupt ({type(e).__name__}: "
+                              f"{str(e)[:80]}); delete it to start the run again") from None
+    version = meta.get("format")
+    if not isinstance(version, int) or version > FORMAT:
+        raise CheckpointError(f"'{path}' has format {version}; this ermrl reads up to format "
+                              f"{FORMAT}: upgrade ermrl to resume it")
+    if _digest(arrays) != meta.get("sha256"):
+        raise CheckpointError(f"'{path}' is corrupt (its checksum does not match its contents); "
+                              "delete it to start the run again")
+    return arrays, meta
+
+
+# -- a Run <-> its checkpoint --------------------------------------------------------------------
+def save(run: Any, t: int) -> None:
+    """Everything run.py's loop needs to continue at step t exactly as if never stopped."""
+    w = run.window
+    tree = {"replay": run.replay.state(), "explorer": run.explorer.state(),
+            "obs": np.asarray(run.obs)}
+    arrays, components = split(tree)
+    arrays.update(pytree_arrays(run.state, "agent"))
+    metrics = jax.device_get(jax.tree.map(lambda *xs: jax.numpy.stack(xs), *w["metrics"])) \
+        if w["metrics"] else {}
+    arrays.update({f"window/metrics/{k}": np.asarray(v) for k, v in metrics.items()})
+    meta = {
+        "step": t, "config": to_dict(run.cfg), "dims": [int(run.obs.shape[0]), run.act_dim],
+        "components": components, "rng": rng_state(run.rng), "env_rng": run.env_rng,
+        "eval_env_rng": rng_state(run.eval_env.unwrapped.np_random),
+        "episodes": run.episodes, "last_eval": run.last_eval, "to_record": run.to_record,
+        "logs": {"eval": run.eval_log.tell(), "train": run.train_log.tell()},
+        "window": {k: w[k] for k in ("update_steps", "key_batch", "key_gen", "sims", "returns",
+                                     "t_start")} | {"metric_names": sorted(metrics)},
+    }
+    write(run.run_dir, arrays, meta)
+
+
+def restore(run: Any, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> dict[str, int]:
+    """Put a freshly built Run into the checkpoint's state; returns the logs' byte offsets."""
+    run.state = restore_pytree(run.state, arrays, "agent")
+    comp = join(meta["components"], arrays)
+    run.replay.restore(comp["replay"])
+    run.explorer.restore(comp["explorer"])
+    run.rng = make_rng(meta["rng"])
+    run.env_rng = meta["env_rng"]
+    if run.env_rng is not None:  # replay the reset that began the current episode
+        run.env.unwrapped.np_random = make_rng(run.env_rng)
+        run.obs, _ = run.env.reset()
+    if not np.array_equal(np.asarray(run.obs), comp["obs"]):
+        log.warning("the env did not reproduce its state from its RNG: the resumed run goes on "
+                    "correctly but will not match an uninterrupted one digit for digit")
+    run.eval_env.unwrapped.np_random = make_rng(meta["eval_env_rng"])
+    run.episodes, run.last_eval = meta["episodes"], meta["last_eval"]
+    run.to_record = meta["to_record"]
+    w = meta["window"]
+    names = w.pop("metric_names")
+    n = len(w["update_steps"])
+    run.window.update(w, metrics=[{k: arrays[f"window/metrics/{k}"][i] for k in names}
+                                  for i in range(n)])
+    run.t, run.at_boundary = meta["step"], True
+    return meta["logs"]
+
+
+def saved_step(run_dir: Path) -> str:
+    try:
+        from safetensors import safe_open
+
+        with safe_open(str(Path(run_dir) / FILENAME), framework="numpy") as f:
+            return str(json.loads((f.metadata() or {})["ermrl"])["step"])
+    except Exception:
+        return "?"
+
+
+def config_of(run_dir: Path) -> RunConfig:
+    """The config a run folder was started with (for `ermrl resume`)."""
+    info = results.read_config(run_dir)
+    if results.is_done(run_dir):
+        raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
+    try:
+        cfg = from_dict(info["config"])
+    except (TypeError, ValueError, KeyError) as e:
+        raise CheckpointError(f"'{run_dir}/{results.CONFIG}' does not hold a valid config "
+                              f"({e}); the run cannot be resumed") from None
+    return dataclasses.replace(cfg, out=Path(run_dir), overwrite=False)
+
+
+def load_for(run_dir: Path, cfg: RunConfig, obs_dim: int, act_dim: int) -> tuple[dict, dict]:
+    """Read and check a checkpoint against the run it should continue; touches nothing."""
+    if results.is_done(run_dir):
+        raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
+    arrays, meta = read(run_dir)
+    ours = {k: v for k, v in to_dict(cfg).items() if k not in RESUME_FREE}
+    theirs = {k: v for k, v in meta.get("config", {}).items() if k not in RESUME_FREE}
+    if ours != theirs:
+        diff = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
+        raise CheckpointError(f"the checkpoint in '{run_dir}' was written with other settings "
+                              f"({', '.join(diff)}) than its {results.CONFIG}; restore that file "
+                              "or start the run again")
+    if meta.get("dims") != [obs_dim, act_dim]:
+        raise CheckpointError(f"the checkpoint's spaces (obs, act) = {meta.get('dims')} differ "
+                              f"from the env's ({obs_dim}, {act_dim}): was the env changed?")
+    return arrays, meta
