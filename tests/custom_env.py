@@ -34,3 +34,13 @@ class Exploding(PointLine):
         if self.t >= 29:
             raise RuntimeError("the env exploded on purpose")
         return super().step(action)
+
+
+class HugeReward(PointLine):
+    """From its 400th step on, rewards of -1e38: the critic's loss overflows to inf, as with an
+    env whose reward scale is badly wrong."""
+
+    def step(self, action):
+        self.total = getattr(self, "total", 0) + 1
+        obs, reward, terminated, truncated, info = super().step(action)
+        return obs, -1e38 if self.total > 400 else reward, terminated, truncated, info

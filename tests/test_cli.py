@@ -71,6 +71,10 @@ BAD = [
     (["--gamma", "1.5"], "--gamma must be in [0, 1]"),
     (["--hidden-sizes", "0"], "--hidden-sizes needs one or more positive widths"),
     (["--eval-episodes", "0"], "--eval-episodes must be a positive integer"),
+    (["--checkpoint-every", "-1"], "--checkpoint-every must be >= 0"),
+    (["--record-states", "-5"], "--record-states needs steps >= 0"),
+    (["--algo", "random", "--erm"], "--algo random acts uniformly at random"),
+    (["--an2n.target-fraction", "1.5"], "--an2n.target-fraction must be in (0, 1)"),
 ]
 
 

@@ -114,11 +114,12 @@ def test_sweep_then_report_end_to_end_with_two_workers(tmp_path):
     r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "12 runs, 0 already done" in r.stdout
-    assert "12 done, 0 skipped (already done), 0 failed" in r.stdout
+    assert "12 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
     assert all(results.is_done(out / n) for n in json.loads((out / "sweep.json").read_text())["runs"])
     before = snapshot(out)
     again = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
-    assert again.returncode == 0 and "0 done, 12 skipped (already done), 0 failed" in again.stdout
+    assert again.returncode == 0
+    assert "0 done, 12 skipped (already done), 0 failed, 0 retried" in again.stdout
     assert snapshot(out).keys() == before.keys()
 
     rep = tmp_path / "report"
@@ -153,9 +154,10 @@ def test_a_run_that_raises_is_reported_and_the_others_finish(tmp_path):
     r = subprocess.run([str(exe), "sweep", "--file", str(grid), "--out", str(out)],
                        capture_output=True, text=True, env={**os.environ, **env_with_tests()})
     assert r.returncode == 1
-    assert "1 done, 0 skipped (already done), 1 failed" in r.stdout
+    assert "1 done, 0 skipped (already done), 1 failed, 1 retried" in r.stdout
     assert "failed random-custom_env_Exploding-s0: error: RuntimeError: the env exploded on " \
            "purpose" in r.stdout
+    assert "retried random-custom_env_Exploding-s0: 3 attempts, failed" in r.stdout
     assert results.is_done(out / "random-Pendulum-v1-s0")
     assert not results.is_done(out / "random-custom_env_Exploding-s0")
 
@@ -177,7 +179,7 @@ def test_ray_backend_on_a_local_two_cpu_instance(tmp_path):
     r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--backend", "ray",
               "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "4 done, 0 skipped (already done), 0 failed" in r.stdout
+    assert "4 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
     for name in ("td3-base-Pendulum-v1-s0", "td3-base-Pendulum-v1-s1", "random-Pendulum-v1-s1"):
         assert results.is_done(out / name)
         assert len(results.read_csv(out / name / "eval.csv")) == 3  # steps 0, 200, 400

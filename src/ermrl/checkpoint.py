@@ -5,8 +5,8 @@ optimiser states, SAC's temperature, the JAX key), both replay buffers, the dile
 key gate's window and the current observation; and, as JSON in the safetensors metadata, the
 step, counters, every numpy RNG state (the run's, the training env's, the eval env's), the log
 files' byte offsets, the train.csv window being averaged, the format version and a SHA-256 of
-every tensor. It is written through a temporary file, fsync and rename, so the previous
-checkpoint stays in place until the new one is complete.
+every tensor and of that JSON. It is written through a temporary file, fsync and rename, so the
+previous checkpoint stays in place until the new one is complete.
 
 Checkpoints are taken at episode boundaries, just after the training env was reset: the env's
 state is then a function of its RNG state before that reset, so resuming replays that one reset
@@ -102,8 +102,8 @@ def make_rng(state: dict[str, Any]) -> np.random.Generator:
 
 
 # -- the file ----------------------------------------------------------------------------------
-def _digest(arrays: dict[str, np.ndarray]) -> str:
-    h = hashlib.sha256()
+def _digest(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:
+    h = hashlib.sha256(json.dumps(meta, sort_keys=True).encode())
     for k in sorted(arrays):
         a = np.asarray(arrays[k], order="C")
         h.update(f"{k}|{a.dtype.str}|{a.shape}|".encode())
@@ -115,7 +115,7 @@ def write(run_dir: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) ->
     from safetensors.numpy import save
 
     arrays = {k: np.asarray(v, order="C") for k, v in arrays.items()}
-    header = json.dumps({**meta, "format": FORMAT, "sha256": _digest(arrays)})
+    header = json.dumps({"format": FORMAT, "meta": meta, "sha256": _digest(arrays, meta)})
     write_bytes_atomic(run_dir / FILENAME, save(arrays, metadata={"ermrl": header}))
     fd = os.open(run_dir, os.O_RDONLY)  # make the rename itself durable
     try:
@@ -137,15 +137,15 @@ def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         with safe_open(str(path), framework="numpy") as f:
             header = (f.metadata() or {})["ermrl"]
             arrays = {k: f.get_tensor(k) for k in f.keys()}  # noqa: SIM118 (not a dict)
-        meta = json.loads(header)
+        top = json.loads(header)
+        version, meta = top["format"], top.get("meta")
     except (SafetensorError, KeyError, ValueError, OSError) as e:
         raise CheckpointError(f"'{path}' is truncated or corrupt ({type(e).__name__}: "
                               f"{str(e)[:80]}); delete it to start the run again") from None
-    version = meta.get("format")
     if not isinstance(version, int) or version > FORMAT:
         raise CheckpointError(f"'{path}' has format {version}; this ermrl reads up to format "
                               f"{FORMAT}: upgrade ermrl to resume it")
-    if _digest(arrays) != meta.get("sha256"):
+    if not isinstance(meta, dict) or _digest(arrays, meta) != top.get("sha256"):
         raise CheckpointError(f"'{path}' is corrupt (its checksum does not match its contents); "
                               "delete it to start the run again")
     return arrays, meta
@@ -205,7 +205,7 @@ def saved_step(run_dir: Path) -> str:
         from safetensors import safe_open
 
         with safe_open(str(Path(run_dir) / FILENAME), framework="numpy") as f:
-            return str(json.loads((f.metadata() or {})["ermrl"])["step"])
+            return str(json.loads((f.metadata() or {})["ermrl"])["meta"]["step"])
     except Exception:
         return "?"
 

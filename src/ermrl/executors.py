@@ -36,6 +36,14 @@ class Outcome:
     seconds: float
     error: str = ""
     log: str = ""
+    attempts: int = 1
+    code: int = 0
+
+
+def retryable(code: int) -> bool:
+    """A process that died or crashed is worth another attempt (it resumes from its checkpoint);
+    bad input (2) and non-finite training (3) would only fail again."""
+    return code not in (0, 2, 3)
 
 
 def child_env() -> dict[str, str]:
@@ -66,28 +74,37 @@ def _outcome(name: str, rc: int, t0: float, log: Path) -> Outcome:
     error = "" if rc == 0 else (_last_line(log) or f"exit code {rc}")
     if rc < 0:
         error = f"killed by signal {-rc}"
-    return Outcome(name, rc == 0, time.perf_counter() - t0, error, str(log))
+    return Outcome(name, rc == 0, time.perf_counter() - t0, error, str(log), code=rc)
 
 
 Tick = Callable[[list[RunConfig]], None]
 Done = Callable[[Outcome], None]
+Retry = Callable[[Outcome], None]
 
 
-def execute_local(cfgs: list[RunConfig], out: Path, workers: int, done: Done,
-                  tick: Tick) -> list[Outcome]:
+def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, done: Done,
+                  retry: Retry, tick: Tick) -> list[Outcome]:
     queue, running, outcomes = list(cfgs), {}, []
+    attempts = dict.fromkeys((c.name for c in cfgs), 0)
     try:
         while queue or running:
             while queue and len(running) < workers:
                 cfg = queue.pop(0)
+                attempts[cfg.name] += 1
                 proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK)
                 running[cfg.name] = (proc, log, time.perf_counter(), cfg)
             time.sleep(0.25)
-            for name, (proc, log, t0, _) in list(running.items()):
+            for name, (proc, log, t0, cfg) in list(running.items()):
                 if (rc := proc.poll()) is not None:
                     del running[name]
-                    outcomes.append(_outcome(name, rc, t0, log))
-                    done(outcomes[-1])
+                    o = _outcome(name, rc, t0, log)
+                    o.attempts = attempts[name]
+                    if not o.ok and retryable(rc) and attempts[name] <= retries:
+                        retry(o)
+                        queue.insert(0, cfg)
+                        continue
+                    outcomes.append(o)
+                    done(o)
             tick([job[3] for job in running.values()])
     finally:  # interrupted: stop the children rather than orphan them
         for proc, *_ in running.values():
@@ -106,7 +123,7 @@ def ray_task(config: dict[str, Any], name: str, out: str, token: str) -> tuple[i
     if shared.is_file() and shared.read_text() == token:
         proc, log = start_worker(config, name, Path(out) / WORK)
         o = _outcome(name, proc.wait(), t0, log)
-        return int(not o.ok), o.error, None
+        return o.code, o.error, None
     with tempfile.TemporaryDirectory() as tmp:
         run_dir = Path(tmp) / name
         proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK)
@@ -114,7 +131,7 @@ def ray_task(config: dict[str, Any], name: str, out: str, token: str) -> tuple[i
         files = {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
                  if p.is_file()} if run_dir.is_dir() else {}
         files[f"../{WORK}/{name}.log"] = log.read_bytes()
-        return int(not o.ok), o.error, files
+        return o.code, o.error, files
 
 
 def _write_back(out: Path, name: str, files: dict[str, bytes]) -> None:
@@ -128,8 +145,18 @@ def _write_back(out: Path, name: str, files: dict[str, bytes]) -> None:
         results.write_bytes_atomic(path, data)
 
 
-def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | None, done: Done,
-                tick: Tick) -> list[Outcome]:
+def _collect(ray: Any, ref: Any, out: Path, name: str) -> tuple[int, str]:
+    try:
+        rc, error, files = ray.get(ref)
+    except ray.exceptions.RayError as e:  # the task's worker died
+        return -9, f"ray: {str(e).strip().splitlines()[-1]}"
+    if files is not None:
+        _write_back(out, name, files)
+    return rc, error
+
+
+def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | None,
+                retries: int, done: Done, retry: Retry, tick: Tick) -> list[Outcome]:
     try:
         import ray
     except ImportError:
@@ -137,30 +164,35 @@ def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | N
     token = secrets.token_hex(16)
     (out / WORK).mkdir(parents=True, exist_ok=True)
     results.write_bytes_atomic(out / WORK / "token", token.encode())
+    quiet = {"log_to_driver": False, "logging_level": "ERROR"}
     if address:
-        ray.init(address=address, log_to_driver=False, logging_level="ERROR")
+        ray.init(address=address, **quiet)
     else:
-        ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
-                 logging_level="ERROR")
+        ray.init(num_cpus=workers, include_dashboard=False, **quiet)
     task = ray.remote(num_cpus=1)(ray_task)
-    pending = {task.remote(to_dict(c), c.name, str(out.resolve()), token): (c, time.perf_counter())
-               for c in cfgs}
+    def submit(c: RunConfig, attempt: int) -> None:
+        ref = task.remote(to_dict(c), c.name, str(out.resolve()), token)
+        pending[ref] = (c, time.perf_counter(), attempt)
+
+    pending: dict[Any, tuple[RunConfig, float, int]] = {}
+    for c in cfgs:
+        submit(c, 1)
     outcomes = []
     try:
         while pending:
             ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
             for ref in ready:
-                cfg, t0 = pending.pop(ref)
-                try:
-                    rc, error, files = ray.get(ref)
-                except ray.exceptions.RayError as e:
-                    rc, error, files = 1, f"ray: {str(e).strip().splitlines()[-1]}", None
-                if files is not None:
-                    _write_back(out, cfg.name, files)
-                outcomes.append(Outcome(cfg.name, rc == 0, time.perf_counter() - t0, error,
-                                        str(out / WORK / f"{cfg.name}.log")))
-                done(outcomes[-1])
-            tick([c for c, _ in pending.values()])
+                cfg, t0, attempt = pending.pop(ref)
+                rc, error = _collect(ray, ref, out, cfg.name)
+                o = Outcome(cfg.name, rc == 0, time.perf_counter() - t0, error,
+                            str(out / WORK / f"{cfg.name}.log"), attempt, rc)
+                if not o.ok and retryable(rc) and attempt <= retries:
+                    retry(o)
+                    submit(cfg, attempt + 1)
+                    continue
+                outcomes.append(o)
+                done(o)
+            tick([c for c, _, _ in pending.values()])
     finally:
         for ref in pending:
             ray.cancel(ref, force=True)

@@ -92,6 +92,9 @@ class SweepProgress:
                            f"{note}  ({_hms(seconds)}; sweep eta {self.eta(self.done_steps)})",
                            markup=False, highlight=False, soft_wrap=True)
 
+    def note(self, text: str) -> None:
+        self.console.print(text, markup=False, highlight=False, soft_wrap=True)
+
     def tick(self, running: list[str]) -> None:
         if self.bar is None:
             return

@@ -26,6 +26,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 PRESETS = ("quick", "paper")
+CHECKPOINT = "checkpoint.safetensors"  # checkpoint.FILENAME, without importing JAX here
 MANIFEST = "sweep.json"
 # Fields that say where or how a run is shown, not what it computes.
 COSMETIC = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every", "keep_checkpoint")
@@ -164,12 +165,13 @@ def comparable(config: dict[str, Any]) -> dict[str, Any]:
 class Plan:
     todo: list[RunConfig]
     done: list[RunConfig]
-    restart: list[RunConfig]  # started earlier but unfinished: run again from the start
+    resume: list[RunConfig]  # unfinished with a checkpoint: continued from it
+    restart: list[RunConfig]  # unfinished before its first checkpoint: run again from the start
 
 
 def plan(cfgs: list[RunConfig]) -> Plan:
     """Sort runs into done (skipped), unfinished and new; refuse folders that hold something else."""
-    p = Plan([], [], [])
+    p = Plan([], [], [], [])
     for cfg in cfgs:
         d = cfg.run_dir()
         if not (d / results.CONFIG).is_file():
@@ -184,9 +186,9 @@ def plan(cfgs: list[RunConfig]) -> Plan:
                               "choose another --out or delete that folder")
         if results.is_done(d):
             p.done.append(cfg)
-        else:
-            p.restart.append(cfg)
-            p.todo.append(dataclasses.replace(cfg, overwrite=True))
+            continue
+        (p.resume if (d / CHECKPOINT).is_file() else p.restart).append(cfg)
+        p.todo.append(dataclasses.replace(cfg, overwrite=True))  # the worker resumes if it can
     return p
 
 
@@ -222,6 +224,8 @@ class SweepArgs:
     """'local': a pool of worker processes here; 'ray': one Ray task per run."""
     address: str | None = None
     """Ray cluster address (e.g. 'auto' or 'ray://host:10001'); unset starts a local Ray."""
+    retries: int = 2
+    """A run whose process dies or crashes is tried again this many times, from its checkpoint."""
     dry_run: bool = False
     """List the runs and what would happen to each, and exit."""
 
@@ -232,18 +236,16 @@ def run_sweep(args: SweepArgs) -> int:
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be a positive integer, got {args.workers}")
+    if args.retries < 0:
+        raise ConfigError(f"--retries must be >= 0, got {args.retries}")
     grid = apply_settings(load_grid(args.preset, args.file), list(args.set))
     out = args.out or Path("runs") / (args.preset or Path(str(args.file)).stem)
     if out.exists() and not out.is_dir():
         raise RunDirError(f"--out '{out}' is a file; give a folder for the sweep")
     cfgs = expand(grid, out)
     p = plan(cfgs)
-    print(f"sweep {out}: {len(cfgs)} runs, {len(p.done)} already done, {len(p.restart)} "
-          f"unfinished (restarted), {len(p.todo) - len(p.restart)} new; backend {args.backend}")
+    _print_plan(out, cfgs, p, args)
     if args.dry_run:
-        for c in cfgs:
-            state = "done" if c in p.done else "restart" if c in p.restart else "new"
-            print(f"  {state:<8} {c.name}")
         return 0
     write_manifest(out, grid, cfgs)
     cost = {c.name: 0 if c.algo == "random" else c.total_steps for c in p.todo}
@@ -253,24 +255,46 @@ def run_sweep(args: SweepArgs) -> int:
         note = o.error if not o.ok else _final_note(out / o.name)
         bar.run_done(o.name, o.ok, o.seconds, note)
 
+    def retry(o: Any) -> None:
+        bar.note(f"retrying {o.name} (attempt {o.attempts + 1} of {args.retries + 1}): {o.error}")
+
     def tick(running: list[RunConfig]) -> None:
         bar.tick([c.name for c in running])
 
     try:
         if args.backend == "ray":
-            outcomes = execute_ray(p.todo, out, args.workers, args.address, done, tick)
+            outcomes = execute_ray(p.todo, out, args.workers, args.address, args.retries, done,
+                                   retry, tick)
         else:
-            outcomes = execute_local(p.todo, out, args.workers, done, tick)
+            outcomes = execute_local(p.todo, out, args.workers, args.retries, done, retry, tick)
     finally:
         bar.close()
+    return _summary(out, outcomes, len(p.done), WORK)
+
+
+def _print_plan(out: Path, cfgs: list[RunConfig], p: Plan, args: SweepArgs) -> None:
+    new = len(p.todo) - len(p.resume) - len(p.restart)
+    print(f"sweep {out}: {len(cfgs)} runs, {len(p.done)} already done, {len(p.resume)} to resume, "
+          f"{len(p.restart)} to restart, {new} new; backend {args.backend}")
+    if args.dry_run:
+        for c in cfgs:
+            state = ("done" if c in p.done else "resume" if c in p.resume
+                     else "restart" if c in p.restart else "new")
+            print(f"  {state:<8} {c.name}")
+
+
+def _summary(out: Path, outcomes: list[Any], skipped: int, work: str) -> int:
     failed = [o for o in outcomes if not o.ok]
-    print(f"sweep {out}: {len(outcomes) - len(failed)} done, {len(p.done)} skipped (already "
-          f"done), {len(failed)} failed" + (f", {len(p.restart)} restarted" if p.restart else ""))
+    retried = [o for o in outcomes if o.attempts > 1]
+    print(f"sweep {out}: {len(outcomes) - len(failed)} done, {skipped} skipped (already "
+          f"done), {len(failed)} failed, {len(retried)} retried")
+    for o in retried:
+        print(f"  retried {o.name}: {o.attempts} attempts, {'done' if o.ok else 'failed'}")
     for o in failed:
         print(f"  failed {o.name}: {o.error}  (log: {o.log})")
     if failed:
         print(f"fix the cause and run the same command again: done runs are skipped "
-              f"(logs in {out / WORK})")
+              f"(logs in {out / work})")
     return 1 if failed else 0
 
 

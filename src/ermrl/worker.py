@@ -1,12 +1,13 @@
 """`python -m ermrl.worker CONFIG.json`: one run of a sweep, in its own process.
 
 A run gets a process of its own so that a crash (or a kill) takes down that run only, and so that
-its thread settings are fixed before JAX is imported. Exit 0 when the run is done; otherwise the
-last line on stderr says why.
+its thread settings are fixed before JAX is imported. A run folder with a checkpoint is resumed
+from it. Exit 0 when the run is done; otherwise the last line on stderr says why.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import traceback
@@ -16,12 +17,19 @@ from ermrl.errors import ErmrlError
 
 
 def main(argv: list[str]) -> int:
+    from ermrl import checkpoint, results
     from ermrl.config import from_dict
-    from ermrl.loop import run
+    from ermrl.loop import resume, run
 
     try:
         cfg = from_dict(json.loads(Path(argv[0]).read_text()))
-        run(cfg)
+        d = cfg.run_dir()
+        if results.is_done(d):
+            return 0
+        if (d / checkpoint.FILENAME).is_file():
+            resume(d)  # an earlier attempt got this far: continue exactly from there
+        else:  # new, or an earlier attempt died before its first checkpoint
+            run(dataclasses.replace(cfg, overwrite=(d / results.CONFIG).is_file()))
     except ErmrlError as e:
         print(f"error: {e}", file=sys.stderr)
         return e.exit_code
