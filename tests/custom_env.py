@@ -44,3 +44,20 @@ class HugeReward(PointLine):
         self.total = getattr(self, "total", 0) + 1
         obs, reward, terminated, truncated, info = super().step(action)
         return obs, -1e38 if self.total > 400 else reward, terminated, truncated, info
+
+
+class DiesOnce(PointLine):
+    """SIGKILLs its own process on its 700th step, once (a marker file in $ERMRL_TEST_MARKER
+    remembers): a worker that dies mid-run, like one the OOM killer takes."""
+
+    def step(self, action):
+        import os
+        import signal
+        from pathlib import Path
+
+        self.total = getattr(self, "total", 0) + 1
+        marker = Path(os.environ["ERMRL_TEST_MARKER"])
+        if self.total == 700 and not marker.exists():
+            marker.write_text("died")
+            os.kill(os.getpid(), signal.SIGKILL)
+        return super().step(action)

@@ -199,3 +199,21 @@ def test_a_killed_sweep_completes_on_the_second_invocation(tmp_path):
         assert results.is_done(run)
         assert [int(row["step"]) for row in results.read_csv(run / "eval.csv")] == \
             list(range(0, 2401, 400))
+
+
+def test_a_sweep_retries_a_dead_worker_from_its_checkpoint(tmp_path):
+    grid = tmp_path / "grid.toml"
+    grid.write_text('algos = ["td3"]\nvariants = ["base"]\nenvs = ["custom_env:DiesOnce"]\n'
+                    "[overrides]\ntotal_steps = 1000\nwarmup_steps = 200\neval_every = 500\n"
+                    "eval_episodes = 1\nhidden_sizes = [16, 16]\ncheckpoint_every = 250\n")
+    env = {**os.environ, "ERMRL_TEST_MARKER": str(tmp_path / "marker"),
+           "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}
+    out = tmp_path / "runs"
+    r = subprocess.run([EXE, "sweep", "--file", str(grid), "--out", str(out)],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "retrying td3-base-custom_env_DiesOnce-s0 (attempt 2 of 3): killed by signal 9" in r.stdout
+    assert "retried td3-base-custom_env_DiesOnce-s0: 2 attempts, done" in r.stdout
+    run = out / "td3-base-custom_env_DiesOnce-s0"
+    assert results.is_done(run)
+    assert [row["step"] for row in results.read_csv(run / "eval.csv")] == ["0", "500", "1000"]
