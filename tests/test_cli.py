@@ -1,6 +1,7 @@
 """End-to-end: `ermrl train` and `ermrl evaluate` as a user runs them, and every bad input."""
 
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -143,3 +144,18 @@ def test_user_env_by_class_or_registering_module(tmp_path, env_id, monkeypatch):
     policy = load_policy(out)
     a = policy(np.zeros((64, 2), np.float32))
     assert a.shape == (64, 1) and a.min() >= 0.0 and a.max() <= 2.0  # the env's own [0, 2]
+
+
+@pytest.mark.parametrize("kw, message", [
+    ({"total_steps": "1000"}, "--total-steps must be int, got '1000'"),
+    ({"hidden_sizes": [64, 64]}, "--hidden-sizes must be tuple[int, ...], got [64, 64]"),
+    ({"algo": "ppo"}, "--algo must be one of ddpg, td3, sac, random, got 'ppo'"),
+])
+def test_python_api_refuses_wrong_types_before_writing(tmp_path, kw, message):
+    import ermrl
+    from ermrl.config import RunConfig
+    from ermrl.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=re.escape(message)):
+        ermrl.train(RunConfig(env="Pendulum-v1", out=tmp_path / "run", **kw))
+    assert not (tmp_path / "run").exists()

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import signal
 import sys
 from dataclasses import dataclass, field
 from importlib import resources
@@ -261,6 +262,10 @@ def run_sweep(args: SweepArgs) -> int:
     def tick(running: list[RunConfig]) -> None:
         bar.tick([c.name for c in running])
 
+    def interrupt(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # the executors then stop their workers, which checkpoint
+
+    old_term = signal.signal(signal.SIGTERM, interrupt)
     try:
         if args.backend == "ray":
             outcomes = execute_ray(p.todo, out, args.workers, args.address, args.retries, done,
@@ -268,6 +273,7 @@ def run_sweep(args: SweepArgs) -> int:
         else:
             outcomes = execute_local(p.todo, out, args.workers, args.retries, done, retry, tick)
     finally:
+        signal.signal(signal.SIGTERM, old_term)
         bar.close()
     return _summary(out, outcomes, len(p.done), WORK)
 
