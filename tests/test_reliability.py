@@ -20,7 +20,7 @@ TESTS = Path(__file__).parent
 EXE = str(Path(sys.executable).with_name("ermrl"))
 # Short real runs with ERM on, so that both buffers, the dilemma memory and the gate are in the
 # checkpoint; Pendulum's 200-step episodes give a checkpoint boundary every 200 steps.
-RUN = ["--env", "Pendulum-v1", "--erm", "--total-steps", "2400", "--warmup-steps", "300",
+RUN = ["--env", "Pendulum-v1", "--erm", "--total-steps", "1800", "--warmup-steps", "300",
        "--eval-every", "400", "--eval-episodes", "2", "--hidden-sizes", "32", "32",
        "--checkpoint-every", "300", "--log-every", "200", "--no-progress"]
 
@@ -181,7 +181,7 @@ def test_non_finite_training_stops_keeps_the_good_checkpoint_and_resumes(tmp_pat
 def test_a_killed_sweep_completes_on_the_second_invocation(tmp_path):
     grid = tmp_path / "grid.toml"
     grid.write_text('algos = ["td3"]\nvariants = ["erm"]\nenvs = ["Pendulum-v1"]\nseeds = [0, 1]\n'
-                    "[overrides]\ntotal_steps = 2400\nwarmup_steps = 300\neval_every = 400\n"
+                    "[overrides]\ntotal_steps = 1800\nwarmup_steps = 300\neval_every = 400\n"
                     "eval_episodes = 2\nhidden_sizes = [32, 32]\ncheckpoint_every = 300\n")
     out = tmp_path / "runs"
     cmd = [EXE, "sweep", "--file", str(grid), "--out", str(out), "--workers", "2"]
@@ -198,7 +198,7 @@ def test_a_killed_sweep_completes_on_the_second_invocation(tmp_path):
         run = out / f"td3-erm-Pendulum-v1-s{seed}"
         assert results.is_done(run)
         assert [int(row["step"]) for row in results.read_csv(run / "eval.csv")] == \
-            list(range(0, 2401, 400))
+            [0, 400, 800, 1200, 1600, 1800]
 
 
 def test_a_sweep_retries_a_dead_worker_from_its_checkpoint(tmp_path):

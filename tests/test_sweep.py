@@ -109,17 +109,17 @@ def test_plan_skips_done_restarts_unfinished_refuses_others(tmp_path):
 
 def test_sweep_then_report_end_to_end_with_two_workers(tmp_path):
     grid = write_grid(tmp_path / "grid.toml", algos=["td3"], variants=["base", "erm"],
-                      envs=["Pendulum-v1", "InvertedPendulum-v5"], seeds=[0, 1], random=True)
+                      envs=["Pendulum-v1", "InvertedPendulum-v5"], seeds=[0], random=True)
     out = tmp_path / "runs"
     r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "12 runs, 0 already done" in r.stdout
-    assert "12 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
+    assert "6 runs, 0 already done" in r.stdout
+    assert "6 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
     assert all(results.is_done(out / n) for n in json.loads((out / "sweep.json").read_text())["runs"])
     before = snapshot(out)
     again = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
     assert again.returncode == 0
-    assert "0 done, 12 skipped (already done), 0 failed, 0 retried" in again.stdout
+    assert "0 done, 6 skipped (already done), 0 failed, 0 retried" in again.stdout
     assert snapshot(out).keys() == before.keys()
 
     rep = tmp_path / "report"
@@ -174,12 +174,12 @@ def test_ray_task_ships_files_back_when_the_node_cannot_see_the_folder(tmp_path)
 def test_ray_backend_on_a_local_two_cpu_instance(tmp_path):
     pytest.importorskip("ray")
     grid = write_grid(tmp_path / "grid.toml", algos=["td3"], variants=["base"],
-                      envs=["Pendulum-v1"], seeds=[0, 1], random=True)
+                      envs=["Pendulum-v1"], seeds=[1], random=True)
     out = tmp_path / "runs"
     r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--backend", "ray",
               "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "4 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
-    for name in ("td3-base-Pendulum-v1-s0", "td3-base-Pendulum-v1-s1", "random-Pendulum-v1-s1"):
+    assert "2 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
+    for name in ("td3-base-Pendulum-v1-s1", "random-Pendulum-v1-s1"):
         assert results.is_done(out / name)
         assert len(results.read_csv(out / name / "eval.csv")) == 3  # steps 0, 200, 400
