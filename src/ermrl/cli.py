@@ -124,6 +124,8 @@ def cmd_evaluate(args: Sequence[str]) -> int:
     if a.episodes <= 0:
         raise UsageError(f"--episodes must be a positive integer, got {a.episodes}")
     config = results.read_config(a.run_dir)["config"]
+    if config["algo"] == "random":
+        raise UsageError(f"'{a.run_dir}' is a random-policy run: it has no trained policy")
     policy = load_policy(a.run_dir)
     # The numpy policy acts in the env's own units, as a deployed policy would.
     env = make_env(config["env"], config.get("max_episode_steps"), rescale=False)
