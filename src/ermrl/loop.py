@@ -168,16 +168,14 @@ class Run:
 
     # -- logging ---------------------------------------------------------------------------------
     def log_train(self, t: int) -> None:
-        self.check_finite()
+        stacked = self.check_finite()
         w, now = self.window, time.perf_counter()
         steps = t - w["t_start"]
         row: dict[str, Any] = {"step": t, "episodes": self.episodes,
                                "steps_per_sec": steps / max(now - w["t0"], 1e-9)}
         if w["returns"]:
             row["episode_return"] = float(np.mean(w["returns"]))
-        if w["metrics"]:
-            stacked = jax.device_get(jax.tree.map(lambda *xs: jnp.stack(xs), *w["metrics"]))
-            row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
+        row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
         if isinstance(self.explorer, AN2N):
             sims = np.asarray([s for s in w["sims"] if np.isfinite(s)])
             row.update(key_fraction_generated=w["key_gen"] / max(steps, 1),
@@ -205,9 +203,10 @@ class Run:
             then = "no checkpoint was written yet: fix the cause and train again with --overwrite"
         raise NonFiniteError(f"{what}; {then}")
 
-    def check_finite(self) -> None:
-        """Losses of the current window (naming the first bad step) and every parameter."""
-        w = self.window
+    def check_finite(self) -> dict[str, np.ndarray]:
+        """Losses of the current window (naming the first bad step) and every parameter; returns
+        the window's losses stacked, for the train.csv row."""
+        w, stacked = self.window, {}
         if w["metrics"]:
             stacked = jax.device_get(jax.tree.map(lambda *xs: jnp.stack(xs), *w["metrics"]))
             for k, v in stacked.items():
@@ -221,6 +220,7 @@ class Run:
             name = next(jax.tree_util.keystr(p) for p, x in leaves
                         if np.issubdtype(x.dtype, np.floating) and not np.isfinite(x).all())
             self.fail(f"non-finite parameter {name} at step {self.t}")
+        return stacked
 
     def checkpoint(self, t: int) -> None:
         self.check_finite()  # a checkpoint is always a good one
