@@ -33,11 +33,7 @@ from ermrl.errors import RunDirError
 from ermrl.policy import write_bytes_atomic
 
 FORMAT = 1
-FILENAME = "checkpoint.safetensors"
-# Fields that may differ between a checkpoint and the config it resumes with: where the run is
-# and how it is shown, never what it computes.
-RESUME_FREE = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every",
-               "keep_checkpoint")
+FILENAME = results.CHECKPOINT
 log = logging.getLogger("ermrl")
 
 
@@ -228,8 +224,8 @@ def load_for(run_dir: Path, cfg: RunConfig, obs_dim: int, act_dim: int) -> tuple
     if results.is_done(run_dir):
         raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
     arrays, meta = read(run_dir)
-    ours = {k: v for k, v in to_dict(cfg).items() if k not in RESUME_FREE}
-    theirs = {k: v for k, v in meta.get("config", {}).items() if k not in RESUME_FREE}
+    ours = results.comparable(to_dict(cfg))
+    theirs = results.comparable(meta.get("config", {}))
     if ours != theirs:
         diff = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
         raise CheckpointError(f"the checkpoint in '{run_dir}' was written with other settings "

@@ -21,7 +21,6 @@ from ermrl import results
 from ermrl.errors import RunDirError
 
 ALGO_ORDER = ("random", "ddpg", "td3", "sac")
-MANIFEST = "sweep.json"
 DONE, UNFINISHED, MISSING = "done", "unfinished", "missing"
 
 
@@ -73,8 +72,8 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         if len(ev):
             evals.append(ev[["step", "mean_return"]].assign(name=name))
     seen = {r["name"] for r in runs}
-    if (root / MANIFEST).is_file():
-        for name, m in results.read_json(root / MANIFEST)["runs"].items():
+    if (root / results.MANIFEST).is_file():
+        for name, m in results.read_json(root / results.MANIFEST)["runs"].items():
             if name not in seen:
                 runs.append(dict(name=name, **m, status=MISSING, last_step=0, path=""))
     if not runs:

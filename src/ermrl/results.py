@@ -26,6 +26,16 @@ from ermrl.policy import write_bytes_atomic
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
 LOCK = "LOCK"
+CHECKPOINT = "checkpoint.safetensors"  # written by checkpoint.py (JAX); named here for sweeps
+MANIFEST = "sweep.json"  # a sweep's expected runs, read by the report
+# Fields that say where or how a run is shown, not what it computes: a resume or a rerun sweep
+# may change them.
+PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every",
+                "keep_checkpoint")
+
+
+def comparable(config: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if k not in PRESENTATION}
 PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
 
 

@@ -27,10 +27,6 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 PRESETS = ("quick", "paper")
-CHECKPOINT = "checkpoint.safetensors"  # checkpoint.FILENAME, without importing JAX here
-MANIFEST = "sweep.json"
-# Fields that say where or how a run is shown, not what it computes.
-COSMETIC = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every", "keep_checkpoint")
 
 
 @dataclass(frozen=True)
@@ -158,10 +154,6 @@ def _check_envs(envs: set[str]) -> None:
             raise ConfigError(f"unknown env '{env}' in the grid ({e})") from None
 
 
-def comparable(config: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in config.items() if k not in COSMETIC}
-
-
 @dataclass
 class Plan:
     todo: list[RunConfig]
@@ -179,8 +171,8 @@ def plan(cfgs: list[RunConfig]) -> Plan:
             results.check_run_dir(d, overwrite=False)  # refuses a non-empty non-run folder
             p.todo.append(cfg)
             continue
-        stored = comparable(results.read_config(d)["config"])
-        wanted = comparable(to_dict(cfg))
+        stored = results.comparable(results.read_config(d)["config"])
+        wanted = results.comparable(to_dict(cfg))
         if stored != wanted:
             diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
             raise RunDirError(f"'{d}' holds a run with other settings ({', '.join(diff)}); "
@@ -188,7 +180,7 @@ def plan(cfgs: list[RunConfig]) -> Plan:
         if results.is_done(d):
             p.done.append(cfg)
             continue
-        (p.resume if (d / CHECKPOINT).is_file() else p.restart).append(cfg)
+        (p.resume if (d / results.CHECKPOINT).is_file() else p.restart).append(cfg)
         p.todo.append(dataclasses.replace(cfg, overwrite=True))  # the worker resumes if it can
     return p
 
@@ -196,7 +188,7 @@ def plan(cfgs: list[RunConfig]) -> Plan:
 def write_manifest(out: Path, grid: Grid, cfgs: list[RunConfig]) -> None:
     """The runs the report expects, so that a missing run is shown as missing. A second grid
     run into the same folder adds its runs."""
-    path = out / MANIFEST
+    path = out / results.MANIFEST
     runs: dict[str, Any] = {}
     if path.is_file():
         runs = results.read_json(path).get("runs", {})
