@@ -25,7 +25,7 @@ from pathlib import Path
 os.environ["XLA_FLAGS"] = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 sys.path.insert(0, str(Path(__file__).parent))
 
-from erm_overhead import fill_memory, make_run
+from replay_overhead import fill_memory, make_run
 
 ENV = "HalfCheetah-v5"
 
@@ -61,7 +61,7 @@ class SB3Runner:
 
 class ErmrlRunner:
     def __init__(self, algo: str, warmup: int, out: Path, erm: bool = False) -> None:
-        self.run, self.t = make_run(algo, erm, out, warmup), 0
+        self.run, self.t = make_run(algo, "erm" if erm else "uniform", out, warmup), 0
         for _ in range(warmup):
             self.run.env_step(self.t)
             self.t += 1
@@ -72,8 +72,7 @@ class ErmrlRunner:
     def steps(self, n: int) -> float:
         start, r = time.perf_counter(), self.run
         for _ in range(n):
-            r.env_step(self.t)
-            r.update(self.t)
+            r.step(self.t)
             self.t += 1
             if self.t % 1000 == 0:
                 r.log_train(self.t)  # the real loop's logging, included in the cost

@@ -28,3 +28,18 @@ def test_pendulum(tmp_path, algo):
     assert returns[0] < -900  # the untrained policy is bad
     assert max(returns[-2:]) >= SOLVED, f"{algo}: evaluations {returns} never reach {SOLVED}"
     assert returns[-1] >= FINAL_FLOOR, f"{algo}: final {returns[-1]:.1f} < {FINAL_FLOOR}"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("replay", ["per", "lap", "pal", "ere", "cer"])
+def test_pendulum_with_each_replay(tmp_path, replay):
+    """SAC learns Pendulum-v1 in 6000 steps with every replay baseline (spec section 10); 64x64
+    networks keep the five runs short (seed 0: -120 or better at 4000 steps with each)."""
+    cfg = RunConfig(algo="sac", env="Pendulum-v1", replay=replay, total_steps=6000,
+                    warmup_steps=1000, eval_every=2000, eval_episodes=10, seed=0,
+                    hidden_sizes=(64, 64), out=tmp_path / replay, progress=False)
+    rows = list(csv.DictReader((loop.run(cfg) / "eval.csv").open()))
+    returns = [float(r["mean_return"]) for r in rows]
+    assert returns[0] < -900
+    assert max(returns[-2:]) >= SOLVED, f"{replay}: evaluations {returns} never reach {SOLVED}"
+    assert returns[-1] >= FINAL_FLOOR, f"{replay}: final {returns[-1]:.1f} < {FINAL_FLOOR}"

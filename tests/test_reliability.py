@@ -14,6 +14,7 @@ import pytest
 
 from ermrl import checkpoint, loop, results
 from ermrl.cli import main
+from ermrl.config import CERConfig, EREConfig
 from helpers import ermrl, snapshot, tiny
 
 TESTS = Path(__file__).parent
@@ -61,6 +62,22 @@ def test_killed_run_resumes_to_the_same_eval_csv_digit_for_digit(tmp_path, algo,
     assert (cut / "eval.csv").read_bytes() == (ref / "eval.csv").read_bytes()
     assert without_speed(cut / "train.csv") == without_speed(ref / "train.csv")
     assert not (cut / checkpoint.FILENAME).exists() and not (cut / results.LOCK).exists()
+
+
+@pytest.mark.parametrize("replay", ["per", "ere", "cer"])
+def test_baseline_replays_resume_digit_for_digit(tmp_path, replay):
+    """Sum trees, ERE's phase counters and CER's base survive a checkpoint: resuming from the
+    last checkpoint of a finished run rewrites its logs byte for byte."""
+    cfg = tiny(tmp_path / replay, algo="td3", env="Pendulum-v1", replay=replay, total_steps=1300,
+               checkpoint_every=500, keep_checkpoint=True, ere=EREConfig(c_min=100),
+               cer=CERConfig(base="per"))
+    run_dir = loop.run(cfg)
+    want_eval, want_train = (run_dir / "eval.csv").read_bytes(), without_speed(run_dir / "train.csv")
+    assert checkpoint.saved_step(run_dir) == "1000"
+    (run_dir / results.DONE).unlink()
+    loop.resume(run_dir)
+    assert (run_dir / "eval.csv").read_bytes() == want_eval
+    assert without_speed(run_dir / "train.csv") == want_train
 
 
 def stopped_run(tmp_path: Path) -> Path:

@@ -17,7 +17,7 @@ from typing import Any, Literal
 from ermrl.errors import ConfigError
 
 Algo = Literal["ddpg", "td3", "sac", "random"]
-ReplayKind = Literal["uniform", "linear", "erm"]
+ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
 ExploreKind = Literal["gaussian", "an2n"]
 
 # Named (replay, explore) pairs: the variants of sweeps, folder names and report rows.
@@ -26,6 +26,11 @@ VARIANTS: dict[str, tuple[str, str]] = {
     "erm": ("erm", "an2n"),
     "linear": ("linear", "gaussian"),
     "an2n": ("uniform", "an2n"),
+    "per": ("per", "gaussian"),
+    "lap": ("lap", "gaussian"),
+    "pal": ("pal", "gaussian"),
+    "ere": ("ere", "gaussian"),
+    "cer": ("cer", "gaussian"),
 }
 
 
@@ -121,6 +126,61 @@ class AN2NConfig:
 
 
 @dataclass(frozen=True)
+class PERConfig:
+    """Prioritized experience replay, proportional (Schaul et al. 2016; spec 10.2)."""
+
+    alpha: float = 0.6
+    """P(i) = p_i^alpha / sum_k p_k^alpha with p_i = |delta_i| + eps."""
+    beta0: float = 0.4
+    """Importance-sampling exponent at the first update, annealed linearly ..."""
+    beta_end: float = 1.0
+    """... to this at the last step."""
+    eps: float = 1e-6
+    """Added to |delta| so that no transition's priority is zero."""
+    weight_norm: Literal["buffer", "batch"] = "buffer"
+    """Divide the weights by their maximum over the whole buffer (exact, a min-tree) or over the
+    sampled batch (common in continuous-control code)."""
+
+
+@dataclass(frozen=True)
+class LAPConfig:
+    """LAP and PAL (Fujimoto, Meger & Precup 2020; spec 10.4)."""
+
+    alpha: float = 0.4
+    """LAP: P(i) proportional to max(|delta_i|, min_priority)^alpha; PAL's loss uses it too."""
+    min_priority: float = 1.0
+    """Floor of a priority, and the Huber loss's threshold kappa."""
+
+
+@dataclass(frozen=True)
+class EREConfig:
+    """Emphasizing recent experience (Wang & Ross 2019; spec 10.3)."""
+
+    eta0: float = 0.996
+    """eta at t = 0; the k-th of K updates draws from the N * eta^(k * max_ep_len / K) newest."""
+    eta_end: float = 1.0
+    """eta at t = T (1 = uniform over the buffer)."""
+    c_min: int = 5000
+    """The window never shrinks below this many transitions (or the buffer size, if smaller)."""
+    mode: Literal["episodic", "per_step"] = "episodic"
+    """'episodic': after each episode, as many updates as it had steps (the paper); 'per_step':
+    one update per step, k = (update mod max_ep_len) + 1."""
+    max_ep_len: int = 1000
+    """The 1000 in the exponent (the envs' maximum episode length)."""
+
+
+@dataclass(frozen=True)
+class CERConfig:
+    """Combined experience replay (Zhang & Sutton 2017; spec 10.5): the newest transition joins
+    every batch."""
+
+    base: Literal["uniform", "linear", "per"] = "uniform"
+    """How the rest of the batch is drawn (per: with --per.* settings; the newest gets weight 1)."""
+    total: Literal["bs", "bs+1"] = "bs"
+    """'bs': bs - 1 drawn + the newest; 'bs+1': bs drawn + the newest."""
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """One training run: `ermrl train` flags, `ermrl.train(RunConfig(...))` in Python.
 
@@ -141,7 +201,9 @@ class RunConfig:
     """Replace a run already in --out."""
 
     replay: ReplayKind = "uniform"
-    """Replay scheme: uniform, linear (recency-weighted), erm (key/non-key buffers)."""
+    """Replay scheme: uniform, linear (recency-weighted), erm (key/non-key buffers), per
+    (prioritized), lap / pal (loss-adjusted prioritization / its uniform twin), ere (recent
+    experience), cer (newest transition in every batch). docs/replay.md."""
     explore: ExploreKind = "gaussian"
     """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
     expl_noise: float = 0.1
@@ -189,6 +251,21 @@ class RunConfig:
     sac: SACConfig = field(default_factory=SACConfig)
     erm: ERMConfig = field(default_factory=ERMConfig)
     an2n: AN2NConfig = field(default_factory=AN2NConfig)
+    per: PERConfig = field(default_factory=PERConfig)
+    lap: LAPConfig = field(default_factory=LAPConfig)
+    ere: EREConfig = field(default_factory=EREConfig)
+    cer: CERConfig = field(default_factory=CERConfig)
+
+    @property
+    def critic_loss(self) -> Literal["mse", "huber", "pal"]:
+        """LAP trains its critics with a Huber loss and PAL with its own; every other replay
+        with (importance-weighted) squared TD error."""
+        return {"lap": "huber", "pal": "pal"}.get(self.replay, "mse")  # type: ignore[return-value]
+
+    @property
+    def updates_per_episode(self) -> bool:
+        """ERE's paper mode: the updates of an episode all run when it ends."""
+        return self.replay == "ere" and self.ere.mode == "episodic"
 
     @property
     def variant(self) -> str:
@@ -310,6 +387,23 @@ def _validate_method(c: RunConfig) -> None:
            "and --erm.prt-end must be in [0, 1]")
     _check(e.k_t_coef >= 0, "erm.k_t_coef", f"must be >= 0, got {e.k_t_coef}")
     _check(e.min_key_size >= 1, "erm.min_key_size", f"must be >= 1, got {e.min_key_size}")
+    _validate_baselines(c)
+
+
+def _validate_baselines(c: RunConfig) -> None:
+    p, lap, ere = c.per, c.lap, c.ere
+    _check(p.alpha >= 0, "per.alpha", f"must be >= 0, got {p.alpha}")
+    _check(0.0 <= p.beta0 <= 1.0 and 0.0 <= p.beta_end <= 1.0, "per.beta0",
+           "and --per.beta-end must be in [0, 1]")
+    _check(p.eps > 0, "per.eps", f"must be > 0, got {p.eps}")
+    _check(lap.alpha >= 0, "lap.alpha", f"must be >= 0, got {lap.alpha}")
+    _check(lap.min_priority > 0, "lap.min_priority", f"must be > 0, got {lap.min_priority}")
+    _check(0.0 < ere.eta0 <= 1.0 and 0.0 < ere.eta_end <= 1.0, "ere.eta0",
+           "and --ere.eta-end must be in (0, 1]")
+    _check(ere.c_min >= 1, "ere.c_min", f"must be >= 1, got {ere.c_min}")
+    _check(ere.max_ep_len >= 1, "ere.max_ep_len", f"must be >= 1, got {ere.max_ep_len}")
+    _check(not (c.replay == "cer" and c.cer.total == "bs" and c.batch_size < 2), "batch_size",
+           "must be >= 2 with --replay cer (one row is the newest transition)")
 
 
 def to_dict(cfg: RunConfig) -> dict[str, Any]:
@@ -323,7 +417,8 @@ def to_dict(cfg: RunConfig) -> dict[str, Any]:
 def from_dict(d: dict[str, Any]) -> RunConfig:
     """Inverse of `to_dict` (config.json -> RunConfig); unknown keys are an error."""
     d = dict(d)
-    nested = {"td3": TD3Config, "sac": SACConfig, "erm": ERMConfig, "an2n": AN2NConfig}
+    nested = {"td3": TD3Config, "sac": SACConfig, "erm": ERMConfig, "an2n": AN2NConfig,
+              "per": PERConfig, "lap": LAPConfig, "ere": EREConfig, "cer": CERConfig}
     kw: dict[str, Any] = {k: cls(**d.pop(k, {})) for k, cls in nested.items()}
     if d.get("out") is not None:
         d["out"] = Path(d["out"])

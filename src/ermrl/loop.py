@@ -85,6 +85,8 @@ class Run:
         self.episodes, self.ep_return, self.last_eval = 0, 0.0, float("nan")
         self.to_record = sorted(cfg.record_states)
         self.t, self.at_boundary, self.stop_signal = 0, True, 0
+        self.pending_updates = 0  # ERE episodic: updates owed by the current episode (0 at a
+        # checkpoint, which is always taken at an episode boundary, after the phase)
         offsets: dict[str, int | None] = {"eval": None, "train": None}
         if saved is None:
             results.write_config(self.run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim,
@@ -158,13 +160,34 @@ class Run:
             self.env_rng = checkpoint.rng_state(self.env.unwrapped.np_random)
             self.obs, _ = self.env.reset()
 
+    def step(self, t: int) -> None:
+        """One environment step and the updates it is owed."""
+        cfg = self.cfg
+        self.env_step(t)
+        if t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0:
+            if cfg.updates_per_episode:
+                self.pending_updates += 1
+            else:
+                self.update(t)
+        if self.pending_updates and (self.at_boundary or t == cfg.total_steps - 1):
+            self.update_episode(t, self.pending_updates)
+            self.pending_updates = 0
+
     def update(self, t: int) -> None:
-        batch, from_key = self.replay.sample(self.cfg.batch_size, self.rng,
-                                             t / self.cfg.total_steps)
-        self.state, metrics = self.agent.update(self.state, batch)
+        sample = self.replay.sample(self.cfg.batch_size, self.rng, t / self.cfg.total_steps)
+        self.state, metrics = self.agent.update(self.state, sample.batch)
+        td = metrics.pop("td_abs")
+        if self.replay.prioritised:  # the one host round trip a prioritised replay costs
+            self.replay.update_priorities(sample.index, np.asarray(td))
         self.window["metrics"].append(metrics)
         self.window["update_steps"].append(t)
-        self.window["key_batch"].append(float(from_key.mean()))
+        self.window["key_batch"].append(float(sample.from_key.mean()))
+
+    def update_episode(self, t: int, n: int) -> None:
+        """ERE's paper mode: the n updates of the episode that just ended, as one phase."""
+        self.replay.start_phase(n)  # type: ignore[union-attr]
+        for _ in range(n):
+            self.update(t)
 
     # -- logging ---------------------------------------------------------------------------------
     def log_train(self, t: int) -> None:
@@ -325,7 +348,7 @@ class _StopOnSignal:
 
 def _run(r: Run) -> Path:
     cfg = r.cfg
-    T, warmup = cfg.total_steps, cfg.warmup_steps
+    T = cfg.total_steps
     try:
         with _StopOnSignal(r), Progress(T, enabled=cfg.progress) as bar:
             for t in range(r.t, T):
@@ -338,9 +361,7 @@ def _run(r: Run) -> Path:
                                       f"continue with 'ermrl resume {r.run_dir}'", r.stop_signal)
                 if t % cfg.eval_every == 0:
                     r.evaluate(t)
-                r.env_step(t)
-                if t >= warmup and (t - warmup) % cfg.update_every == 0:
-                    r.update(t)
+                r.step(t)
                 if (t + 1) % cfg.log_every == 0:
                     r.log_train(t + 1)
                 bar.advance(t + 1, r.last_eval)

@@ -18,7 +18,9 @@ import pandas as pd
 from ermrl import results
 
 Figure = tuple[str, str]
-COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": "tab:orange"}
+COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": "tab:orange",
+           "per": "tab:purple", "lap": "tab:brown", "pal": "tab:pink", "ere": "tab:olive",
+           "cer": "tab:cyan"}
 
 
 def save(fig: plt.Figure, out: Path, stem: str) -> None:
@@ -60,7 +62,7 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
                 _band(ax, evals, list(g.name), lab, COLOURS.get(variant))
             _finish(ax, env)
         save(fig, out, f"curves_{algo}")
-        figs.append((f"curves_{algo}", f"{algo.upper()} with and without ERM: mean ± std over "
+        figs.append((f"curves_{algo}", f"{algo.upper()}, each variant: mean ± std over "
                                        "seeds of the deterministic evaluation return"))
     for env in envs:
         fig, ax = plt.subplots(figsize=(6, 4))

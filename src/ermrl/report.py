@@ -18,6 +18,7 @@ import pandas as pd
 import tyro
 
 from ermrl import results
+from ermrl.config import VARIANTS
 from ermrl.errors import RunDirError
 
 ALGO_ORDER = ("random", "ddpg", "td3", "sac")
@@ -81,7 +82,9 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
                           "'ermrl sweep' or 'ermrl train' first")
     df = pd.DataFrame(runs)
     df["label"] = [label(a, v) for a, v in zip(df.algo, df.variant)]
-    df["order"] = [(ALGO_ORDER.index(a) if a in ALGO_ORDER else 9, v != "base", v)
+    variants = list(VARIANTS)  # base, the paper's method, then the baselines
+    df["order"] = [(ALGO_ORDER.index(a) if a in ALGO_ORDER else 9,
+                    variants.index(v) if v in variants else len(variants), v)
                    for a, v in zip(df.algo, df.variant)]
     ev = (pd.concat(evals) if evals else pd.DataFrame(columns=["step", "mean_return", "name"]))
     return df.sort_values(["order", "env", "seed"]).reset_index(drop=True), ev

@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import json
@@ -35,6 +36,12 @@ PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every
 
 
 def comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """The fields that decide a run's numbers. A config written before a settings group existed
+    gets that group's defaults, which is what it ran with."""
+    from ermrl.config import from_dict, to_dict  # stdlib-only module
+
+    with contextlib.suppress(TypeError, ValueError):  # else compared as written
+        config = to_dict(from_dict(config))
     return {k: v for k, v in config.items() if k not in PRESENTATION}
 PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
 

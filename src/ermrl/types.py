@@ -19,3 +19,15 @@ class Batch(NamedTuple):
     reward: np.ndarray
     next_obs: np.ndarray
     terminated: np.ndarray
+    weight: np.ndarray | None = None
+    """Importance-sampling weights (PER); None means every row counts the same."""
+
+
+class Sample(NamedTuple):
+    """What a replay's `sample` returns."""
+
+    batch: Batch
+    index: np.ndarray
+    """Ring slot of each row, to hand back to `update_priorities`."""
+    from_key: np.ndarray
+    """True where the row came from ERM's key buffer (diagnostics)."""

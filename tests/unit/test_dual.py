@@ -41,7 +41,7 @@ def fill(n_key, n_non):
 @pytest.mark.parametrize("t", [0, 3000, 7968, 10_000, 500_000, T])
 def test_batch_composition_and_provenance(n_key, t):
     replay = fill(n_key, 300)
-    batch, mask = replay.sample(100, np.random.default_rng(t + n_key), t / T)
+    batch, _, mask = replay.sample(100, np.random.default_rng(t + n_key), t / T)
     want = min(math.floor(rho(t) * 100 + 0.5), n_key)
     assert mask.sum() == want and len(mask) == 100
     assert mask.sum() <= n_key
@@ -59,7 +59,7 @@ def test_empty_key_buffer_gives_no_key_rows_and_min_key_size_applies():
 
 def test_only_key_transitions_fill_the_whole_batch():
     replay = fill(20, 0)
-    batch, mask = replay.sample(100, np.random.default_rng(0), 0.5)
+    batch, _, mask = replay.sample(100, np.random.default_rng(0), 0.5)
     assert mask.all() and np.all(batch.reward > 0)
 
 
@@ -92,6 +92,6 @@ def test_uniform_within_buffer_option():
     key, non = Storage(100, 1, 1), Storage(100, 1, 1)
     for i in range(100):
         non.add(np.zeros(1), np.zeros(1), float(i), np.zeros(1), False)
-    batch, _ = DualReplay(key, non, uniform, CFG).sample(100_000, np.random.default_rng(0), 0.5)
+    batch, _, _ = DualReplay(key, non, uniform, CFG).sample(100_000, np.random.default_rng(0), 0.5)
     counts = np.bincount(batch.reward.astype(int), minlength=100)
     assert counts.min() > 800 and counts.max() < 1200

@@ -28,7 +28,8 @@ def test_wrap_around_keeps_the_last_capacity_items():
 def test_fields_stay_aligned_and_float32():
     s = filled(8, 13)
     b = s.gather(np.array([0, 3, 7]))
-    for x in b:
+    assert b.weight is None  # a plain buffer gives no importance weights
+    for x in b[:5]:
         assert x.dtype == np.float32
     np.testing.assert_array_equal(b.obs[:, 0], b.reward)
     np.testing.assert_array_equal(b.next_obs[:, 0], b.reward + 1)

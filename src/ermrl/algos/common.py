@@ -56,3 +56,50 @@ def adam_step(opt: optax.GradientTransformation, grads: Params, opt_state: Any,
 def mse(pred: jax.Array, target: jax.Array) -> jax.Array:
     """Mean over the batch (last axis), summed over critics (leading axis)."""
     return jnp.sum(jnp.mean((pred - target) ** 2, axis=-1))
+
+
+def huber(delta: jax.Array, kappa: float = 1.0) -> jax.Array:
+    """0.5 d^2 for |d| <= kappa, kappa (|d| - kappa / 2) beyond: gradient d, then kappa sign(d)."""
+    a = jnp.abs(delta)
+    return jnp.where(a <= kappa, 0.5 * delta**2, kappa * (a - 0.5 * kappa))
+
+
+def pal(delta: jax.Array, alpha: float, kappa: float = 1.0) -> jax.Array:
+    """PAL's per-sample loss (Fujimoto et al. 2020, eq. 12 with their code's kappa): its
+    gradient is LAP's Huber gradient times LAP's priority max(|d|, kappa)^alpha."""
+    a = jnp.abs(delta)
+    return jnp.where(a < kappa, kappa**alpha * 0.5 * delta**2,
+                     kappa * a ** (1.0 + alpha) / (1.0 + alpha))
+
+
+CriticLoss = Callable[[jax.Array, jax.Array, Any], jax.Array]
+
+
+def critic_loss(kind: str, alpha: float = 0.4, kappa: float = 1.0) -> CriticLoss:
+    """loss(q, y, weight) for q of shape (critics, batch): the batch mean per critic, summed.
+
+    mse: squared TD error, times the importance weights when the replay gives them (PER);
+    huber: LAP's; pal: PAL's, over the detached batch mean of max(max_j |d_j|, kappa)^alpha."""
+
+    def loss(q: jax.Array, y: jax.Array, weight: Any) -> jax.Array:
+        if kind == "huber":
+            return jnp.sum(jnp.mean(huber(q - y, kappa), axis=-1))
+        if kind == "pal":
+            d = q - y
+            lam = jnp.mean(jnp.maximum(jnp.abs(d).max(axis=0), kappa) ** alpha)
+            return jnp.sum(jnp.mean(pal(d, alpha, kappa), axis=-1)) / jax.lax.stop_gradient(lam)
+        if weight is None:
+            return mse(q, y)
+        return jnp.sum(jnp.mean(weight * (q - y) ** 2, axis=-1))
+
+    return loss
+
+
+def make_critic_loss(cfg: Any) -> CriticLoss:
+    return critic_loss(cfg.critic_loss, cfg.lap.alpha, cfg.lap.min_priority)
+
+
+def td_abs(q: jax.Array, y: jax.Array) -> jax.Array:
+    """Per-sample |TD error|, the larger over twin critics (PER-TD3's convention): what a
+    prioritised replay gets back through `update_priorities`."""
+    return jax.lax.stop_gradient(jnp.abs(q - y).max(axis=0))

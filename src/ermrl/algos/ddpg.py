@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ermrl.algos.common import Agent, adam_step, mse, soft_update, td_target
+from ermrl.algos.common import Agent, adam_step, make_critic_loss, soft_update, td_abs, td_target
 from ermrl.config import RunConfig
 from ermrl.networks import Actor, Critic
 
@@ -36,6 +36,7 @@ class DDPGState(flax.struct.PyTreeNode):
 def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
     actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=1)
     opt = optax.adam(cfg.lr)
+    loss = make_critic_loss(cfg)
 
     def init(key: jax.Array) -> DDPGState:
         k_actor, k_critic, key = jax.random.split(key, 3)
@@ -50,7 +51,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
 
         def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
             q = critic.apply(p, b.obs, b.action)
-            return mse(q, y), q
+            return loss(q, y, b.weight), q
 
         (lc, q), g = jax.value_and_grad(critic_loss, has_aux=True)(s.critic)
         pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
@@ -62,7 +63,8 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
         new = DDPGState(pa, pc, soft_update(s.actor_target, pa, cfg.tau),
                         soft_update(s.critic_target, pc, cfg.tau), actor_opt, critic_opt, s.key)
-        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(),
+                     "td_abs": td_abs(q, y)}
 
     # The per-step functions take the actor's parameters only: dispatching a jitted call costs
     # time per leaf of its arguments, and the full state has ~10x more leaves.

@@ -20,7 +20,7 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ermrl.algos.common import Agent, adam_step, mse, soft_update, td_target
+from ermrl.algos.common import Agent, adam_step, make_critic_loss, soft_update, td_abs, td_target
 from ermrl.config import RunConfig
 from ermrl.networks import Critic, GaussianActor, squashed_log_prob
 
@@ -54,6 +54,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
     actor = GaussianActor(cfg.hidden_sizes, act_dim, c.log_std_min, c.log_std_max)
     critic = Critic(cfg.hidden_sizes, n=2)
     opt = optax.adam(cfg.lr)
+    loss = make_critic_loss(cfg)
     target_entropy = -float(act_dim) if c.target_entropy is None else c.target_entropy
     auto = c.alpha is None
 
@@ -74,7 +75,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
 
         def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
             q = critic.apply(p, b.obs, b.action)
-            return mse(q, y), q
+            return loss(q, y, b.weight), q
 
         (lc, q), g = jax.value_and_grad(critic_loss, has_aux=True)(s.critic)
         pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
@@ -96,7 +97,8 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
             log_alpha, alpha_opt = s.log_alpha, s.alpha_opt
         new = SACState(pa, pc, soft_update(s.critic_target, pc, cfg.tau), log_alpha, actor_opt,
                        critic_opt, alpha_opt, key)
-        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(), "alpha": alpha,
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(),
+                     "td_abs": td_abs(q, y), "alpha": alpha,
                      "alpha_loss": lt, "entropy": -logp.mean()}
 
     # The per-step functions take the parameters they need only (dispatch cost is per leaf).

@@ -1,7 +1,8 @@
 """Mixing: one buffer, or ERM's key / non-key pair with the scheduled key fraction (spec 4.2-4.3).
 
-Key-ness is decided outside: the loop calls `add(..., key=...)`. `sample` returns the batch and a
-per-row "came from the key buffer" mask, and leaves no state behind for a later call.
+Key-ness is decided outside: the loop calls `add(..., key=...)`. `sample` returns the batch, its
+ring slots and a per-row "came from the key buffer" mask, and leaves no state behind for a later
+call.
 """
 
 from __future__ import annotations
@@ -13,11 +14,14 @@ import numpy as np
 from ermrl.config import ERMConfig
 from ermrl.replay.samplers import Sampler
 from ermrl.replay.storage import Storage
-from ermrl.types import Batch
+from ermrl.types import Batch, Sample
 
 
 class SingleReplay:
-    """One ring buffer and one sampler (uniform or linear)."""
+    """One ring buffer and one rank sampler (uniform or linear). The base of the one-buffer
+    replays: `update_priorities` is a no-op unless `prioritised`."""
+
+    prioritised = False
 
     def __init__(self, storage: Storage, sampler: Sampler) -> None:
         self.storage, self.sampler = storage, sampler
@@ -34,9 +38,12 @@ class SingleReplay:
     def restore(self, s: dict) -> None:
         self.storage.restore(s["storage"])
 
-    def sample(self, n: int, rng: np.random.Generator, progress: float) -> tuple[Batch, np.ndarray]:
-        ranks = self.sampler(len(self.storage), n, rng)
-        return self.storage.gather(ranks), np.zeros(n, bool)
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
+        slots = self.storage.slots(self.sampler(len(self.storage), n, rng))
+        return Sample(self.storage.gather_slots(slots), slots, np.zeros(n, bool))
+
+    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
+        pass
 
 
 def key_fraction(cfg: ERMConfig, progress: float) -> float:
@@ -63,6 +70,8 @@ def key_count(cfg: ERMConfig, progress: float, batch: int, n_key: int, n_non: in
 class DualReplay:
     """ERM: key and non-key ring buffers; a batch is `key_count` key rows then the non-key rows."""
 
+    prioritised = False
+
     def __init__(self, key: Storage, non: Storage, sampler: Sampler, cfg: ERMConfig) -> None:
         self.key, self.non, self.sampler, self.cfg = key, non, sampler, cfg
 
@@ -79,14 +88,17 @@ class DualReplay:
         self.key.restore(s["key"])
         self.non.restore(s["non"])
 
-    def sample(self, n: int, rng: np.random.Generator, progress: float) -> tuple[Batch, np.ndarray]:
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
         n1 = key_count(self.cfg, progress, n, len(self.key), len(self.non))
-        parts = []
-        if n1 > 0:
-            parts.append(self.key.gather(self.sampler(len(self.key), n1, rng)))
-        if n - n1 > 0:
-            parts.append(self.non.gather(self.sampler(len(self.non), n - n1, rng)))
-        batch = Batch(*(np.concatenate(cols) for cols in zip(*parts)))
+        parts, slots = [], []
+        for store, m in ((self.key, n1), (self.non, n - n1)):
+            if m > 0:
+                slots.append(store.slots(self.sampler(len(store), m, rng)))
+                parts.append(store.gather_slots(slots[-1]))
+        batch = Batch(*(np.concatenate(cols) for cols in zip(*(p[:5] for p in parts))))
         mask = np.zeros(n, bool)
         mask[:n1] = True
-        return batch, mask
+        return Sample(batch, np.concatenate(slots), mask)
+
+    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
+        pass

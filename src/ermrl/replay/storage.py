@@ -60,6 +60,8 @@ class Storage:
         return (self.ptr - 1 - ranks) % self.capacity
 
     def gather(self, ranks: np.ndarray) -> Batch:
-        s = self.slots(ranks)
+        return self.gather_slots(self.slots(ranks))
+
+    def gather_slots(self, s: np.ndarray) -> Batch:
         return Batch(self.obs[s], self.action[s], self.reward[s], self.next_obs[s],
                      self.terminated[s])

@@ -1,0 +1,95 @@
+"""Proportional prioritisation over one ring buffer: PER and LAP (spec 10.2, 10.4).
+
+PER (Schaul et al., "Prioritized Experience Replay", ICLR 2016): leaf (|delta| + eps)^alpha,
+importance weights (N P(i))^-beta over their maximum, beta annealed 0.4 -> 1.
+LAP (Fujimoto, Meger & Precup, "An Equivalence between Loss Functions and Non-Uniform Sampling
+in Experience Replay", NeurIPS 2020): leaf max(|delta|, 1)^alpha, no weights (its Huber loss is
+the algorithm's side, `algos/common.py`).
+
+Both: leaves are indexed by ring slot; a new transition takes the largest leaf seen so far (1 at
+the start), so it is replayed at least about once; the algorithm's |delta| (max over twin
+critics) comes back through `update_priorities` after every update.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from ermrl.replay.dual import SingleReplay
+from ermrl.replay.samplers import uniform
+from ermrl.replay.storage import Storage
+from ermrl.replay.sumtree import MinTree, SumTree
+from ermrl.types import Sample
+
+
+class PrioritizedReplay(SingleReplay):
+    prioritised = True
+
+    def __init__(self, storage: Storage, priority: Callable[[np.ndarray], np.ndarray],
+                 beta: Callable[[float], float] | None = None,
+                 weight_norm: str = "buffer") -> None:
+        """priority: |delta| -> leaf value; beta: progress t/T -> IS exponent (None: no
+        weights); weight_norm: 'buffer' (exact maximum weight, a min-tree) or 'batch'."""
+        super().__init__(storage, uniform)
+        self.priority, self.beta, self.weight_norm = priority, beta, weight_norm
+        self.sum = SumTree(storage.capacity)
+        self.min = MinTree(storage.capacity) if beta is not None and weight_norm == "buffer" \
+            else None
+        self.max_leaf = 1.0
+
+    def _set(self, idx: np.ndarray, leaves: np.ndarray) -> None:
+        self.sum.set(idx, leaves)
+        if self.min is not None:
+            self.min.set(idx, leaves)
+
+    def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
+        slot = self.storage.ptr
+        self.storage.add(obs, action, reward, next_obs, terminated)
+        self._set(np.array([slot]), np.array([self.max_leaf]))
+
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
+        idx = self.sum.sample(n, len(self.storage), rng)
+        batch = self.storage.gather_slots(idx)
+        if self.beta is not None:
+            leaf = self.sum.leaves(idx)
+            # w_i / max_k w_k with w = (N P)^-beta: the largest weight sits at the smallest leaf.
+            lo = self.min.root if self.min is not None else leaf.min()
+            batch = batch._replace(weight=((leaf / lo) ** -self.beta(progress)).astype(np.float32))
+        return Sample(batch, idx, np.zeros(n, bool))
+
+    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
+        leaves = self.priority(np.asarray(td_abs, np.float64))
+        self._set(index, leaves)
+        self.max_leaf = max(self.max_leaf, float(leaves.max()))
+
+    def state(self) -> dict:
+        n = len(self.storage)
+        return {"storage": self.storage.state(), "leaves": self.sum.leaves(np.arange(n)),
+                "max_leaf": self.max_leaf}
+
+    def restore(self, s: dict) -> None:
+        self.storage.restore(s["storage"])
+        self._set(np.arange(len(s["leaves"])), s["leaves"])
+        self.max_leaf = float(s["max_leaf"])
+
+
+def per_priority(alpha: float, eps: float) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda td: (td + eps) ** alpha
+
+
+def lap_priority(alpha: float, min_priority: float) -> Callable[[np.ndarray], np.ndarray]:
+    return lambda td: np.maximum(td, min_priority) ** alpha
+
+
+def annealed_beta(beta0: float, beta_end: float, warmup_fraction: float
+                  ) -> Callable[[float], float]:
+    """beta0 at the first update (t = warmup) to beta_end at t = T, linear in t."""
+    span = 1.0 - warmup_fraction
+
+    def beta(progress: float) -> float:
+        f = 1.0 if span <= 0 else (progress - warmup_fraction) / span
+        return beta0 + (beta_end - beta0) * min(max(f, 0.0), 1.0)
+
+    return beta

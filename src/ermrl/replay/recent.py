@@ -1,0 +1,96 @@
+"""Replays that favour the newest data: ERE and CER (spec 10.3, 10.5).
+
+ERE: Wang & Ross, "Boosting Soft Actor-Critic: Emphasizing Recent Experience without Forgetting
+the Past", 2019, https://arxiv.org/abs/1906.04009. CER: Zhang & Sutton, "A Deeper Look at
+Experience Replay", 2017, https://arxiv.org/abs/1712.01275.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ermrl.config import EREConfig
+from ermrl.replay.dual import SingleReplay
+from ermrl.replay.samplers import uniform
+from ermrl.replay.storage import Storage
+from ermrl.types import Batch, Sample
+
+
+def ere_window(n: int, eta: float, k: int, k_total: int, c_min: int, max_ep_len: int) -> int:
+    """c_k = min(N, max(floor(N * eta^(k * max_ep_len / K)), c_min)): how many of the newest
+    transitions the k-th of K updates of a phase draws from."""
+    return min(n, max(math.floor(n * eta ** (k * max_ep_len / k_total)), c_min))
+
+
+class EREReplay(SingleReplay):
+    """Uniform over the c_k newest transitions; c_k shrinks within a phase of K updates.
+
+    Episodic mode (the paper): the loop calls `start_phase(K)` when an episode ends and then
+    runs its K updates. Per-step mode: phases of max_ep_len updates, k = (update mod L) + 1."""
+
+    def __init__(self, storage: Storage, cfg: EREConfig) -> None:
+        super().__init__(storage, uniform)
+        self.cfg = cfg
+        self.k, self.k_total, self.updates = 0, cfg.max_ep_len, 0
+
+    def start_phase(self, k_total: int) -> None:
+        self.k, self.k_total = 0, max(k_total, 1)
+
+    def window(self, progress: float) -> int:
+        c = self.cfg
+        if c.mode == "per_step":
+            k, k_total = self.updates % c.max_ep_len + 1, c.max_ep_len
+        else:
+            self.k += 1
+            k, k_total = self.k, self.k_total
+        eta = c.eta0 + (c.eta_end - c.eta0) * progress
+        return ere_window(len(self.storage), eta, k, k_total, c.c_min, c.max_ep_len)
+
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
+        slots = self.storage.slots(rng.integers(0, self.window(progress), size=n))
+        self.updates += 1
+        return Sample(self.storage.gather_slots(slots), slots, np.zeros(n, bool))
+
+    def state(self) -> dict:
+        return {"storage": self.storage.state(), "k": self.k, "k_total": self.k_total,
+                "updates": self.updates}
+
+    def restore(self, s: dict) -> None:
+        self.storage.restore(s["storage"])
+        self.k, self.k_total, self.updates = int(s["k"]), int(s["k_total"]), int(s["updates"])
+
+
+class CombinedReplay:
+    """CER: a base replay's batch of bs - 1 (or bs) rows, then the newest transition (weight 1)."""
+
+    def __init__(self, base: SingleReplay, extra: bool = False) -> None:
+        self.base, self.extra = base, extra
+        self.prioritised = base.prioritised
+
+    def __len__(self) -> int:
+        return len(self.base)
+
+    def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
+        self.base.add(obs, action, reward, next_obs, terminated)
+
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
+        store = self.base.storage
+        newest = store.slots(np.zeros(1, np.int64))
+        rest = self.base.sample(n if self.extra else n - 1, rng, progress)
+        last = store.gather_slots(newest)
+        cols = [np.concatenate([a, b]) for a, b in zip(rest.batch[:5], last[:5])]
+        w = rest.batch.weight
+        weight = None if w is None else np.append(w, np.float32(1.0))
+        index = np.concatenate([rest.index, newest])
+        return Sample(Batch(*cols, weight), index, np.zeros(len(index), bool))
+
+    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
+        self.base.update_priorities(index, td_abs)
+
+    def state(self) -> dict:
+        return self.base.state()
+
+    def restore(self, s: dict) -> None:
+        self.base.restore(s)
