@@ -2,6 +2,13 @@
 
 Samplers never see ring slots: they return recency ranks in [0, len), and `slots()` maps them.
 That keeps wrap-around in one line here (spec section 9.3).
+
+Each observation is stored once. A transition's next observation is the next slot's observation
+when the next transition added here started from it (the same episode, nothing in between went
+to another buffer); only the others (episode ends, ERM's switches between its two buffers, and
+the newest transition, whose successor is not known yet) keep their next observation in a small
+side ring, `ends`, which grows as needed. 1M HalfCheetah transitions take ~101 MB instead of
+~168 MB (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -12,7 +19,7 @@ from ermrl.types import Batch
 
 
 class Storage:
-    """Ring arrays for (obs, action, reward, next_obs, terminated)."""
+    """Ring arrays for (obs, action, reward, terminated), next observations shared."""
 
     def __init__(self, capacity: int, obs_dim: int, act_dim: int) -> None:
         if capacity <= 0:
@@ -21,39 +28,85 @@ class Storage:
         self.obs = np.zeros((capacity, obs_dim), np.float32)
         self.action = np.zeros((capacity, act_dim), np.float32)
         self.reward = np.zeros((capacity,), np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), np.float32)
-        self.terminated = np.zeros((capacity,), np.float32)
+        self.terminated = np.zeros((capacity,), np.uint8)
+        # -1: the next observation is obs[slot + 1]; else the serial of its row in `ends`
+        self.end = np.full((capacity,), -1, np.int64)
+        self.ends = np.zeros((16, obs_dim), np.float32)
+        self.ends_lo = self.ends_hi = 0  # serials of the live rows of `ends`
         self.ptr = 0  # next slot to write
         self.count = 0  # transitions ever added
 
     def __len__(self) -> int:
         return min(self.count, self.capacity)
 
+    @property
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.obs, self.action, self.reward, self.terminated,
+                                      self.end, self.ends))
+
     def add(
         self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
         terminated: bool,
     ) -> None:
         i = self.ptr
+        if self.count:  # did the newest transition lead here? Then its end row is not needed.
+            prev = (i - 1) % self.capacity
+            if np.array_equal(self.ends[self.end[prev] % len(self.ends)], obs):
+                self.end[prev] = -1
+                self.ends_hi -= 1
+        if self.count >= self.capacity and self.end[i] >= 0:
+            self.ends_lo = int(self.end[i]) + 1  # the oldest transition's end row goes with it
         self.obs[i] = obs
         self.action[i] = action
         self.reward[i] = reward
-        self.next_obs[i] = next_obs
-        self.terminated[i] = float(terminated)
+        self.terminated[i] = terminated
+        self.end[i] = self._push_end(next_obs)
         self.ptr = (i + 1) % self.capacity
         self.count += 1
 
+    def _push_end(self, next_obs: np.ndarray) -> int:
+        if self.ends_hi - self.ends_lo == len(self.ends):  # full: double, rows keep serials
+            live = np.arange(self.ends_lo, self.ends_hi)
+            grown = np.zeros((2 * len(self.ends), self.ends.shape[1]), np.float32)
+            grown[live % len(grown)] = self.ends[live % len(self.ends)]
+            self.ends = grown
+        serial = self.ends_hi
+        self.ends[serial % len(self.ends)] = next_obs
+        self.ends_hi += 1
+        return serial
+
     def state(self) -> dict:
-        """What a checkpoint needs: the filled rows (in slot order) and the two counters."""
+        """What a checkpoint needs: the filled rows (in slot order), the live end rows (oldest
+        first) and the counters."""
         n = len(self)
+        live = np.arange(self.ends_lo, self.ends_hi)
         return {"obs": self.obs[:n], "action": self.action[:n], "reward": self.reward[:n],
-                "next_obs": self.next_obs[:n], "terminated": self.terminated[:n],
+                "terminated": self.terminated[:n], "end": self.end[:n],
+                "ends": self.ends[live % len(self.ends)], "ends_lo": self.ends_lo,
                 "ptr": self.ptr, "count": self.count}
 
     def restore(self, s: dict) -> None:
+        if "end" not in s:
+            return self._restore_pairs(s)
         n = len(s["reward"])
-        for k in ("obs", "action", "reward", "next_obs", "terminated"):
+        for k in ("obs", "action", "reward", "terminated", "end"):
             getattr(self, k)[:n] = s[k]
         self.ptr, self.count = int(s["ptr"]), int(s["count"])
+        self.ends_lo = int(s["ends_lo"])
+        self.ends_hi = self.ends_lo + len(s["ends"])
+        size = max(16, 1 << max(len(s["ends"]) - 1, 0).bit_length())
+        self.ends = np.zeros((size, self.obs.shape[1]), np.float32)
+        self.ends[np.arange(self.ends_lo, self.ends_hi) % size] = s["ends"]
+
+    def _restore_pairs(self, s: dict) -> None:
+        """A checkpoint from before observations were shared (obs and next_obs rows): add its
+        transitions again, oldest first, so that every rank names the same transition."""
+        n, ptr, count = len(s["reward"]), int(s["ptr"]), int(s["count"])
+        order = (ptr - n + np.arange(n)) % self.capacity if n == self.capacity else np.arange(n)
+        self.ptr, self.count = (ptr - n) % self.capacity, count - n
+        for i in order:
+            self.add(s["obs"][i], s["action"][i], s["reward"][i], s["next_obs"][i],
+                     bool(s["terminated"][i]))
 
     def slots(self, ranks: np.ndarray) -> np.ndarray:
         """Ring slot of each recency rank (0 = newest, len-1 = oldest)."""
@@ -63,5 +116,10 @@ class Storage:
         return self.gather_slots(self.slots(ranks))
 
     def gather_slots(self, s: np.ndarray) -> Batch:
-        return Batch(self.obs[s], self.action[s], self.reward[s], self.next_obs[s],
-                     self.terminated[s])
+        next_obs = self.obs[(s + 1) % self.capacity]
+        end = self.end[s]
+        stored = end >= 0
+        if stored.any():
+            next_obs[stored] = self.ends[end[stored] % len(self.ends)]
+        return Batch(self.obs[s], self.action[s], self.reward[s], next_obs,
+                     self.terminated[s].astype(np.float32))
