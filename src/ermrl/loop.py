@@ -137,10 +137,11 @@ class Run:
     def act(self, t: int) -> tuple[np.ndarray, bool]:
         if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (spec A12)
             return self.rng.uniform(-1.0, 1.0, self.act_dim), False
-        # A float32 numpy array goes to the jitted call as is; jnp.asarray would first run a
-        # dtype conversion as its own dispatched op (~80 us a step, docs/performance.md).
+        # A float32 numpy array goes to the jitted call as is (jnp.asarray would first run a
+        # dtype conversion as its own dispatched op), and np.asarray reads each result in ~1 us
+        # where jax.device_get takes ~25 (docs/performance.md).
         obs = np.asarray(self.obs, np.float32)
-        loc, scale = jax.device_get(self.agent.behaviour(self.state, obs))
+        loc, scale = (np.asarray(x) for x in self.agent.behaviour(self.state, obs))
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")

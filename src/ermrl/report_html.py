@@ -69,7 +69,9 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int) -> tuple[Sections, 
                                                           zip(agg.ci_low, agg.ci_high)],
                       "runs x tasks": [f"{r} x {t}" for r, t in zip(agg.runs, agg.tasks)]},
                      ).set_index(agg.row) if len(agg) else pd.DataFrame()
-    shown = [dict(title=f"IQM of the normalised final return (0 = random policy, 1 = best row's "
+    zero = ("random policy" if (sc.algo == "random").any()
+            else "lowest row's mean, as there are no random-policy runs")
+    shown = [dict(title=f"IQM of the normalised final return (0 = {zero}, 1 = best row's "
                         f"mean per env), 95% stratified-bootstrap CIs, {reps} replications",
                   md=report.markdown(a) if len(a) else "(no finished runs)",
                   html=_html_table(a) if len(a) else "<p>(no finished runs)</p>")]

@@ -54,10 +54,10 @@ def test_sum_tree_invariants_after_many_random_updates():
             leaves[i] = val[idx == i].max()
     np.testing.assert_array_equal(tree.leaves(np.arange(1000)), leaves)
     assert tree.root == pytest.approx(leaves.sum(), rel=1e-9)
-    internal = np.arange(1, tree.size)
-    np.testing.assert_allclose(tree.tree[internal],
-                               tree.tree[2 * internal] + tree.tree[2 * internal + 1], rtol=1e-12)
-    assert np.all(tree.tree[tree.size + 1000:] == 0)  # padding leaves stay empty
+    for below, above in zip(tree.levels, tree.levels[1:]):  # each internal = sum of children
+        np.testing.assert_allclose(above, below.reshape(-1, 32).sum(axis=1), rtol=1e-12)
+    assert len(tree.levels[-1]) == 1
+    assert np.all(tree.levels[0][1000:] == 0)  # padding leaves stay empty
 
 
 def test_prefix_search_returns_the_leaf_whose_interval_holds_u():

@@ -42,6 +42,7 @@ def smoothed_target_action(mu_next: jax.Array, key: jax.Array, noise: float,
 
 def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
     actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=2)
+    q1 = Critic(cfg.hidden_sizes, n=1)  # the first twin's parameters, sliced, for the actor
     opt = optax.adam(cfg.lr)
     loss = make_critic_loss(cfg)
     c = cfg.td3
@@ -69,8 +70,10 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         updates = s.updates + 1
 
         def actor_step(_: None) -> tuple[Any, Any, Any, Any, jax.Array]:
-            def actor_loss(p: Any) -> jax.Array:
-                return -critic.apply(pc, b.obs, actor.apply(p, b.obs))[0].mean()
+            def actor_loss(p: Any) -> jax.Array:  # Q1 alone: the twin is not evaluated
+                return -q1.apply(first, b.obs, actor.apply(p, b.obs))[0].mean()
+
+            first = jax.tree.map(lambda x: x[:1], pc)
 
             la, ga = jax.value_and_grad(actor_loss)(s.actor)
             pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)

@@ -1,46 +1,61 @@
 """Segment trees for proportional prioritisation (spec 10.2), vectorised over the batch.
 
-A complete binary tree in one float64 array: node 1 is the root, node i has children 2i and 2i+1,
-the leaves are nodes size..2*size-1 with size the capacity padded to a power of two. Every
-operation walks the ~log2(C) levels once with numpy over the whole batch: no Python loop per
-sample. Parents are recomputed from their children rather than adjusted by differences, so the
-root carries no drift however many updates it has seen.
+The spec's tree is binary; this one has 32 children per node, so that 1M leaves need 4 levels
+instead of 20. Every operation walks the levels once with numpy over the whole batch (no Python
+loop per sample), and a numpy call costs about a microsecond whatever its size, so the number of
+levels is the cost: 4x fewer calls than a binary tree for the same sums (docs/replay.md).
+`levels[0]` holds the leaves (capacity padded to a power of 32), `levels[l + 1][j]` reduces
+`levels[l][32j : 32j + 32]`, and the last level is the root. Parents are recomputed from their
+children rather than adjusted by differences, so the root carries no drift however many updates
+it has seen.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+ARITY = 32
+
 
 class SegmentTree:
     """Leaves and their reduction by `op` (np.add: sum tree; np.minimum: min tree)."""
 
     def __init__(self, capacity: int, op: np.ufunc, fill: float) -> None:
-        self.size = 1 << max(capacity - 1, 0).bit_length()
+        depth = 1
+        while ARITY**depth < capacity:
+            depth += 1
+        self.size = ARITY**depth
         self.op, self.fill = op, fill
-        self.tree = np.full(2 * self.size, fill, np.float64)
+        self.levels = [np.full(ARITY ** (depth - l), fill, np.float64) for l in range(depth + 1)]
 
     @property
     def root(self) -> float:
-        return float(self.tree[1])
+        return float(self.levels[-1][0])
 
     def leaves(self, idx: np.ndarray) -> np.ndarray:
-        return self.tree[np.asarray(idx) + self.size]
+        return self.levels[0][idx]
 
     def set(self, idx: np.ndarray, values: np.ndarray) -> None:
         """Write leaves, then every ancestor level by level. A leaf named twice takes its
         largest value (spec: duplicates in one update are applied once)."""
         idx, values = np.asarray(idx, np.int64), np.asarray(values, np.float64)
+        if idx.size == 1:  # every env step adds one: plain slices beat fancy indexing
+            i = int(idx[0])
+            self.levels[0][i] = values[0]
+            for below, above in zip(self.levels, self.levels[1:]):
+                i //= ARITY
+                above[i] = self.op.reduce(below[i * ARITY:(i + 1) * ARITY])
+            return
         if idx.size > 1:
             order = np.lexsort((values, idx))  # by index, then value: a group's last is its max
             idx, values = idx[order], values[order]
             last = np.append(idx[1:] != idx[:-1], True)
             idx, values = idx[last], values[last]
-        node = idx + self.size
-        self.tree[node] = values
-        while node[0] > 1:  # all leaves share a depth, so each level is one step for all
-            node = node >> 1
-            self.tree[node] = self.op(self.tree[2 * node], self.tree[2 * node + 1])
+        self.levels[0][idx] = values
+        node = idx
+        for below, above in zip(self.levels, self.levels[1:]):
+            node = node // ARITY  # repeated parents are written twice with the same value
+            above[node] = self.op.reduce(below.reshape(-1, ARITY)[node], axis=1)
 
 
 class SumTree(SegmentTree):
@@ -50,14 +65,15 @@ class SumTree(SegmentTree):
     def find(self, u: np.ndarray) -> np.ndarray:
         """The leaf i with cum_{i-1} <= u < cum_i for each prefix mass u in [0, total)."""
         u = np.array(u, np.float64)
-        node = np.ones(u.shape, np.int64)
-        while node.size and node[0] < self.size:
-            left = 2 * node
-            mass = self.tree[left]
-            right = u >= mass
-            u = np.where(right, u - mass, u)
-            node = left + right
-        return node - self.size
+        node = np.zeros(u.shape, np.int64)
+        rows = np.arange(u.size)
+        for level in reversed(self.levels[:-1]):
+            children = level.reshape(-1, ARITY)[node]  # (batch, ARITY)
+            cum = np.cumsum(children, axis=1)
+            j = np.minimum((cum <= u[:, None]).sum(axis=1), ARITY - 1)  # first cum_j > u
+            u = u - (cum[rows, j] - children[rows, j])
+            node = node * ARITY + j
+        return node
 
     def sample(self, n: int, filled: int, rng: np.random.Generator) -> np.ndarray:
         """Stratified: one draw in each of n equal slices of [0, total). A draw that float
