@@ -1,0 +1,82 @@
+"""Where a training step's time goes: each phase of the loop timed on its own.
+
+HalfCheetah-v5, the paper's hyperparameters, uniform replay, one thread, after a warm-up. The
+update is waited for (block_until_ready) so that its time is not billed to the next phase; the
+phases are the loop's own calls (loop.Run), in its order.
+
+    python benchmarks/step_profile.py [--algos td3 sac ddpg] [--steps 1500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
+                                   "intra_op_parallelism_threads=1")
+sys.path.insert(0, str(Path(__file__).parent))
+
+from replay_overhead import make_run
+
+PHASES = ("behaviour", "explore", "env", "add", "sample", "update")
+
+
+def profile(algo: str, steps: int) -> tuple[float, dict[str, float]]:
+    import jax
+    import numpy as np
+
+    with tempfile.TemporaryDirectory() as tmp:
+        r = make_run(algo, "uniform", Path(tmp) / algo, 1000)
+        for t in range(1000):
+            r.env_step(t)
+        for t in range(1000, 1300):  # compile
+            r.step(t)
+        jax.block_until_ready(r.state)
+        secs, clock = dict.fromkeys(PHASES, 0.0), time.perf_counter
+        start = clock()
+        for t in range(1300, 1300 + steps):
+            a = clock()
+            obs = np.asarray(r.obs, np.float32)
+            loc, scale = (np.asarray(x) for x in r.agent.behaviour(r.state, obs))
+            b = clock()
+            action, _ = r.explorer(r.obs, loc, scale, r.rng, t / r.cfg.total_steps)
+            c = clock()
+            nxt, reward, terminated, truncated, _ = r.env.step(action.astype(np.float32))
+            d = clock()
+            r.replay.add(r.obs, action, float(reward), nxt, bool(terminated))
+            e = clock()
+            r.obs = r.env.reset()[0] if terminated or truncated else nxt
+            f = clock()
+            sample = r.replay.sample(r.cfg.batch_size, r.rng, t / r.cfg.total_steps)
+            g = clock()
+            r.state, _ = r.agent.update(r.state, sample.batch)
+            jax.block_until_ready(r.state)
+            h = clock()
+            for k, dt in zip(PHASES, (b - a, c - b, d - c, e - d, g - f, h - g)):
+                secs[k] += dt
+        total = clock() - start
+        r.close()
+    return steps / total, {k: v / steps * 1e3 for k, v in secs.items()}
+
+
+def main() -> int:
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--algos", nargs="+", default=["td3", "sac", "ddpg"])
+    p.add_argument("--steps", type=int, default=1500)
+    a = p.parse_args()
+    print(f"{'algo':>5} | {'steps/s':>7} | " + " | ".join(f"{k:>9}" for k in PHASES) + "  (ms)")
+    for algo in a.algos:
+        sps, ms = profile(algo, a.steps)
+        print(f"{algo:>5} | {sps:>7.0f} | " + " | ".join(f"{ms[k]:>9.3f}" for k in PHASES))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
