@@ -9,13 +9,12 @@ import pytest
 from rliable import metrics
 
 from ermrl import report, results
-from ermrl.config import RunConfig, to_dict
+from ermrl.config import VARIANTS, RunConfig, to_dict
 from ermrl.report import ReportArgs, make_report
 
 
 def fake_run(root, algo, variant, env, seed, returns, done=True, total=300):
-    replay, explore = {"base": ("uniform", "gaussian"), "erm": ("erm", "an2n"),
-                       "random": ("uniform", "gaussian")}[variant]
+    replay, explore = {**VARIANTS, "random": ("uniform", "gaussian")}[variant]
     cfg = RunConfig(algo=algo, env=env, seed=seed, replay=replay, explore=explore,
                     total_steps=total)
     d = root / cfg.name
@@ -122,3 +121,15 @@ def test_report_of_an_empty_folder_is_one_clear_error(tmp_path):
         f"ermrl report: error: no ermrl runs under '{tmp_path / 'empty'}' (no */config.json); "
         "run 'ermrl sweep' or 'ermrl train' first"]
     assert not (tmp_path / "empty" / "report").exists()
+
+
+def test_replay_baselines_are_rows_in_the_paper_order(tmp_path):
+    root = tmp_path / "runs"
+    for v in ("cer", "per", "base", "ere", "erm", "lap"):
+        for seed in (0, 1):
+            fake_run(root, "sac", v, "Hopper-v5", seed, [0.0, 10.0 + seed + len(v)])
+    runs, evals = report.load_runs(root)
+    rows = list(dict.fromkeys(report.table1(runs, report.scores(runs, evals), "final").row))
+    assert rows == ["SAC", "SAC+ERM", "SAC+PER", "SAC+LAP", "SAC+ERE", "SAC+CER"]
+    _, poi = report.aggregates(report.scores(runs, evals), 200, 0)
+    assert len(poi) == 5  # each scheme against SAC with uniform replay

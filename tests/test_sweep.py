@@ -58,10 +58,21 @@ def test_expand_names_orders_and_overrides(tmp_path):
     assert (erm.an2n.gate, erm.an2n.tau_sim) == ("threshold", 0.9)
 
 
+def test_replay_baselines_are_variants_with_their_settings(tmp_path):
+    grid = parse_grid({"algos": ["sac"], "variants": ["per", "lap", "pal", "ere", "cer"],
+                       "envs": ["Hopper-v5"], "overrides": {"per": {"alpha": 0.7}}})
+    cfgs = expand(apply_settings(grid, ["ere.mode=per_step"]), tmp_path)
+    assert [(c.name, c.replay, c.explore) for c in cfgs] == [
+        (f"sac-{v}-Hopper-v5-s0", v, "gaussian") for v in ("per", "lap", "pal", "ere", "cer")]
+    assert cfgs[0].per.alpha == 0.7 and cfgs[3].ere.mode == "per_step"
+    assert [c.critic_loss for c in cfgs] == ["mse", "huber", "pal", "mse", "mse"]
+
+
 @pytest.mark.parametrize("raw, message", [
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "colour": 1}, "unknown key(s) colour"),
     ({"algos": ["ppo"], "envs": ["Hopper-v5"]}, "unknown algorithm(s) ppo"),
-    ({"algos": ["td3"], "variants": ["per"], "envs": ["Hopper-v5"]}, "unknown variant(s) per"),
+    ({"algos": ["td3"], "variants": ["rainbow"], "envs": ["Hopper-v5"]},
+     "unknown variant(s) rainbow"),
     ({"algos": ["td3"], "envs": []}, "needs at least one env"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": ["a"]}, "seeds must be integers"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"lr_actor": 1}},

@@ -26,7 +26,7 @@ class SegmentTree:
             depth += 1
         self.size = ARITY**depth
         self.op, self.fill = op, fill
-        self.levels = [np.full(ARITY ** (depth - l), fill, np.float64) for l in range(depth + 1)]
+        self.levels = [np.full(ARITY ** (depth - k), fill, np.float64) for k in range(depth + 1)]
 
     @property
     def root(self) -> float:
