@@ -27,14 +27,15 @@ def pairs_bytes(n: int) -> int:
 def fill(n: int, key_fraction: float, seed: int = 0) -> tuple[Storage, Storage]:
     rng = np.random.default_rng(seed)
     key, non = Storage(n, OBS, ACT), Storage(n, OBS, ACT)
-    obs, action = rng.standard_normal(OBS).astype(np.float32), np.zeros(ACT, np.float32)
+    # float64 observations, as MuJoCo envs return them
+    obs, action = rng.standard_normal(OBS), np.zeros(ACT, np.float32)
     in_key = False
     for t in range(n):
-        nxt = rng.standard_normal(OBS).astype(np.float32)
+        nxt = rng.standard_normal(OBS)
         if key_fraction > 0 and rng.random() < 0.2:  # key runs of ~5 steps
             in_key = rng.random() < key_fraction
         (key if in_key else non).add(obs, action, 0.0, nxt, False)
-        obs = nxt if (t + 1) % EPISODE else rng.standard_normal(OBS).astype(np.float32)
+        obs = nxt if (t + 1) % EPISODE else rng.standard_normal(OBS)
     return key, non
 
 

@@ -100,12 +100,15 @@ def test_shared_observations_give_the_same_batches_as_storing_both(capacity):
 
 
 def test_one_episode_stream_stores_each_observation_about_once():
+    """Float64 observations, as MuJoCo envs give them, most not representable in float32."""
     s = Storage(100_000, 17, 6)
-    obs = np.zeros(17, np.float32)
+    rng = np.random.default_rng(0)
+    obs = rng.standard_normal(17)
     for t in range(250_000):  # 1000-step episodes, wrapping twice and a half
-        nxt = np.full(17, t + 1, np.float32)
+        nxt = rng.standard_normal(17)
         s.add(obs, np.zeros(6), 0.0, nxt, False)
-        obs = nxt if (t + 1) % 1000 else np.full(17, -t, np.float32)
+        obs = nxt if (t + 1) % 1000 else rng.standard_normal(17)
+    np.testing.assert_array_equal(s.gather(np.zeros(1, int)).next_obs[0], nxt.astype(np.float32))
     assert s.ends_hi - s.ends_lo == 100  # one end row per episode (the newest ends one too)
     per_transition = s.nbytes / 100_000
     # obs, action, reward, terminated (1 byte), end index (8), end rows: 105.1 bytes, where

@@ -49,6 +49,7 @@ class Storage:
         terminated: bool,
     ) -> None:
         i = self.ptr
+        obs = np.asarray(obs, np.float32)  # compared as stored: envs give float64
         if self.count:  # did the newest transition lead here? Then its end row is not needed.
             prev = (i - 1) % self.capacity
             if np.array_equal(self.ends[self.end[prev] % len(self.ends)], obs):
