@@ -7,7 +7,7 @@ Each observation is stored once. A transition's next observation is the next slo
 when the next transition added here started from it (the same episode, nothing in between went
 to another buffer); only the others (episode ends, ERM's switches between its two buffers, and
 the newest transition, whose successor is not known yet) keep their next observation in a small
-side ring, `ends`, which grows as needed. 1M HalfCheetah transitions take ~101 MB instead of
+side ring, `ends`, which grows as needed. 1M HalfCheetah transitions take ~105 MB instead of
 ~168 MB (docs/performance.md).
 """
 

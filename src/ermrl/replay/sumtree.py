@@ -3,7 +3,7 @@
 The spec's tree is binary; this one has 32 children per node, so that 1M leaves need 4 levels
 instead of 20. Every operation walks the levels once with numpy over the whole batch (no Python
 loop per sample), and a numpy call costs about a microsecond whatever its size, so the number of
-levels is the cost: 4x fewer calls than a binary tree for the same sums (docs/replay.md).
+levels is the cost: 5x fewer calls than a binary tree for the same sums (docs/replay.md).
 `levels[0]` holds the leaves (capacity padded to a power of 32), `levels[l + 1][j]` reduces
 `levels[l][32j : 32j + 32]`, and the last level is the root. Parents are recomputed from their
 children rather than adjusted by differences, so the root carries no drift however many updates
