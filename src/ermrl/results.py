@@ -22,6 +22,7 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from ermrl.config import from_dict, to_dict
 from ermrl.errors import RunDirError
 from ermrl.policy import write_bytes_atomic
 
@@ -38,8 +39,6 @@ PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every
 def comparable(config: dict[str, Any]) -> dict[str, Any]:
     """The fields that decide a run's numbers. A config written before a settings group existed
     gets that group's defaults, which is what it ran with."""
-    from ermrl.config import from_dict, to_dict  # stdlib-only module
-
     with contextlib.suppress(TypeError, ValueError):  # else compared as written
         config = to_dict(from_dict(config))
     return {k: v for k, v in config.items() if k not in PRESENTATION}
