@@ -40,13 +40,25 @@ def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:
         time.sleep(0.05)
 
 
+def wait_for_row(path: Path, proc: subprocess.Popen, step: int, timeout: float = 300) -> None:
+    t0 = time.time()
+    while not (path.exists() and any(line.split(",")[0] == str(step)
+                                     for line in path.read_text().splitlines())):
+        assert proc.poll() is None, f"the run ended before it logged step {step}"
+        assert time.time() - t0 < timeout
+        time.sleep(0.01)
+
+
 @pytest.mark.parametrize("algo, sig", [("td3", signal.SIGKILL), ("sac", signal.SIGTERM)])
 def test_killed_run_resumes_to_the_same_eval_csv_digit_for_digit(tmp_path, algo, sig):
     ref, cut = tmp_path / "ref", tmp_path / "cut"
     args = ["train", "--algo", algo, *RUN]
     proc = subprocess.Popen([EXE, *args, "--out", str(cut)], stderr=subprocess.PIPE, text=True)
     wait_for(cut / checkpoint.FILENAME, proc)
-    time.sleep(np.random.default_rng(int(sig)).uniform(0.2, 1.5))  # an arbitrary moment
+    # An arbitrary moment between two checkpoints, early enough that the run cannot finish
+    # first however fast the machine: after the train.csv row of step 800 (of 1800).
+    wait_for_row(cut / results.TRAIN, proc, 800)
+    time.sleep(np.random.default_rng(int(sig)).uniform(0.0, 0.2))
     assert proc.poll() is None, "the run finished before it could be killed"
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)

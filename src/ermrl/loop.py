@@ -85,6 +85,7 @@ class Run:
         self.episodes, self.ep_return, self.last_eval = 0, 0.0, float("nan")
         self.to_record = sorted(cfg.record_states)
         self.t, self.at_boundary, self.stop_signal = 0, True, 0
+        self.next_behaviour: Any = None  # behaviour(state, obs), when the latest update made it
         self.pending_updates = 0  # ERE episodic: updates owed by the current episode (0 at a
         # checkpoint, which is always taken at an episode boundary, after the phase)
         offsets: dict[str, int | None] = {"eval": None, "train": None}
@@ -137,11 +138,14 @@ class Run:
     def act(self, t: int) -> tuple[np.ndarray, bool]:
         if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (spec A12)
             return self.rng.uniform(-1.0, 1.0, self.act_dim), False
-        # A float32 numpy array goes to the jitted call as is (jnp.asarray would first run a
-        # dtype conversion as its own dispatched op), and np.asarray reads each result in ~1 us
-        # where jax.device_get takes ~25 (docs/performance.md).
-        obs = np.asarray(self.obs, np.float32)
-        loc, scale = (np.asarray(x) for x in self.agent.behaviour(self.state, obs))
+        # The latest update computed the behaviour for this observation under its new parameters
+        # (Agent.train_step). A float32 numpy array goes to the jitted call as is (jnp.asarray
+        # would first run a dtype conversion as its own dispatched op), and np.asarray reads each
+        # result in ~1 us where jax.device_get takes ~25 (docs/performance.md).
+        behaviour, self.next_behaviour = self.next_behaviour, None
+        if behaviour is None:  # no update since the last action (warm-up ended, update_every)
+            behaviour = self.agent.behaviour(self.state, np.asarray(self.obs, np.float32))
+        loc, scale = (np.asarray(x) for x in behaviour)
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
@@ -179,7 +183,9 @@ class Run:
 
     def update(self, t: int) -> None:
         sample = self.replay.sample(self.cfg.batch_size, self.rng, t / self.cfg.total_steps)
-        self.state, metrics = self.agent.update(self.state, sample.batch)
+        # train_step donates the old state's buffers to the new one: nothing may keep the old.
+        self.state, metrics, self.next_behaviour = self.agent.train_step(
+            self.state, sample.batch, np.asarray(self.obs, np.float32))
         td = metrics.pop("td_abs")
         if self.replay.prioritised:  # the one host round trip a prioritised replay costs
             self.replay.update_priorities(sample.index, np.asarray(td))

@@ -21,6 +21,10 @@ class Agent(NamedTuple):
     - behaviour(state, obs) -> (loc, scale): DDPG/TD3 (mu(s), 0); SAC the pre-tanh mean and std.
       Exploration (explore.py) turns these into the executed action.
     - update(state, batch) -> (state, metrics)
+    - train_step(state, batch, obs) -> (state, metrics, behaviour(new state, obs)): the training
+      loop's one call per update. It consumes `state` (its buffers are donated and reused for the
+      new state, so the old one must not be used again) and returns the behaviour for the next
+      observation under the new parameters, which saves the loop a second call per env step.
     - q(state, obs, action) -> min over the critics of Q(s, a)
     - actor_params(state) -> the actor's parameters, for export
     """
@@ -31,9 +35,38 @@ class Agent(NamedTuple):
     act: Callable[[Any, jax.Array], jax.Array]
     behaviour: Callable[[Any, jax.Array], tuple[jax.Array, jax.Array]]
     update: Callable[[Any, Any], tuple[Any, Metrics]]
+    train_step: Callable[[Any, Any, Any], tuple[Any, Metrics, tuple[jax.Array, jax.Array]]]
     q: Callable[[Any, jax.Array, jax.Array], jax.Array]
     actor_params: Callable[[Any], Params]
     metric_names: tuple[str, ...]
+
+
+def bundle(name: str, stochastic: bool, init: Callable[[jax.Array], Any],
+           update: Callable[[Any, Any], tuple[Any, Metrics]],
+           act: Callable[[Params, jax.Array], jax.Array],
+           behaviour: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array]],
+           q: Callable[[Params, jax.Array, jax.Array], jax.Array],
+           actor_of: Callable[[Any], Params], critic_of: Callable[[Any], Params],
+           metric_names: tuple[str, ...]) -> Agent:
+    """Jit an algorithm's pure functions into an `Agent`.
+
+    `act`, `behaviour` and `q` take the parameters they need, not the state: dispatching a jitted
+    call costs time per leaf of its arguments, and the full state has ~10x more leaves."""
+    act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
+
+    def train_step(s: Any, b: Any, obs: jax.Array) -> tuple[Any, Metrics, Any]:
+        s, metrics = update(s, b)
+        return s, metrics, behaviour(actor_of(s), obs)
+
+    return Agent(name, stochastic, init, lambda s, o: act_j(actor_of(s), o),
+                 lambda s, o: behaviour_j(actor_of(s), o), jax.jit(update),
+                 jax.jit(train_step, donate_argnums=0),
+                 lambda s, o, a: q_j(critic_of(s), o, a), actor_of, metric_names)
+
+
+def copy_tree(tree: Params) -> Params:
+    """Fresh buffers for a target network: a donated state must not hold one buffer twice."""
+    return jax.tree.map(jnp.copy, tree)
 
 
 def soft_update(target: Params, online: Params, tau: float) -> Params:

@@ -20,7 +20,16 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ermrl.algos.common import Agent, adam_step, make_critic_loss, soft_update, td_abs, td_target
+from ermrl.algos.common import (
+    Agent,
+    adam_step,
+    bundle,
+    copy_tree,
+    make_critic_loss,
+    soft_update,
+    td_abs,
+    td_target,
+)
 from ermrl.config import RunConfig
 from ermrl.networks import Critic, GaussianActor, squashed_log_prob
 
@@ -63,8 +72,8 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
         pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
         log_alpha = jnp.log(jnp.float32(c.init_alpha if auto else max(c.alpha, 1e-30)))
-        return SACState(pa, pc, pc, log_alpha, opt.init(pa), opt.init(pc), opt.init(log_alpha),
-                        key)
+        return SACState(pa, pc, copy_tree(pc), log_alpha, opt.init(pa), opt.init(pc),
+                        opt.init(log_alpha), key)
 
     def update(s: SACState, b: Any) -> tuple[SACState, dict]:
         key, k_next, k_pi = jax.random.split(s.key, 3)
@@ -101,7 +110,6 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
                      "td_abs": td_abs(q, y), "alpha": alpha,
                      "alpha_loss": lt, "entropy": -logp.mean()}
 
-    # The per-step functions take the parameters they need only (dispatch cost is per leaf).
     def act(pa: Any, obs: jax.Array) -> jax.Array:
         return jnp.tanh(actor.apply(pa, obs)[0])
 
@@ -113,7 +121,5 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         return critic.apply(pc, obs, action).min(axis=0)
 
     names = ("critic_loss", "actor_loss", "q_mean", "alpha", "alpha_loss", "entropy")
-    act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
-    return Agent("sac", True, init, lambda s, o: act_j(s.actor, o),
-                 lambda s, o: behaviour_j(s.actor, o), jax.jit(update),
-                 lambda s, o, a: q_j(s.critic, o, a), lambda s: s.actor, names)
+    return bundle("sac", True, init, update, act, behaviour, q, lambda s: s.actor,
+                  lambda s: s.critic, names)

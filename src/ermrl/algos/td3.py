@@ -17,7 +17,16 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from ermrl.algos.common import Agent, adam_step, make_critic_loss, soft_update, td_abs, td_target
+from ermrl.algos.common import (
+    Agent,
+    adam_step,
+    bundle,
+    copy_tree,
+    make_critic_loss,
+    soft_update,
+    td_abs,
+    td_target,
+)
 from ermrl.config import RunConfig
 from ermrl.networks import Actor, Critic
 
@@ -51,7 +60,8 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         k_actor, k_critic, key = jax.random.split(key, 3)
         obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
         pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
-        return TD3State(pa, pc, pa, pc, opt.init(pa), opt.init(pc), key, jnp.zeros((), jnp.int32))
+        return TD3State(pa, pc, copy_tree(pa), copy_tree(pc), opt.init(pa), opt.init(pc), key,
+                        jnp.zeros((), jnp.int32))
 
     def update(s: TD3State, b: Any) -> tuple[TD3State, dict]:
         key, k_noise = jax.random.split(s.key)
@@ -90,8 +100,6 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(),
                      "td_abs": td_abs(q, y)}
 
-    # The per-step functions take the actor's parameters only: dispatching a jitted call costs
-    # time per leaf of its arguments, and the full state has ~10x more leaves.
     def act(pa: Any, obs: jax.Array) -> jax.Array:
         return actor.apply(pa, obs)
 
@@ -102,8 +110,5 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
     def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:
         return critic.apply(pc, obs, action).min(axis=0)
 
-    act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
-    return Agent("td3", False, init, lambda s, o: act_j(s.actor, o),
-                 lambda s, o: behaviour_j(s.actor, o), jax.jit(update),
-                 lambda s, o, a: q_j(s.critic, o, a), lambda s: s.actor,
-                 ("critic_loss", "actor_loss", "q_mean"))
+    return bundle("td3", False, init, update, act, behaviour, q, lambda s: s.actor,
+                  lambda s: s.critic, ("critic_loss", "actor_loss", "q_mean"))
