@@ -1,10 +1,13 @@
 """Where a training step's time goes: each phase of the loop timed on its own.
 
 HalfCheetah-v5, the paper's hyperparameters, uniform replay, one thread, after a warm-up. The
-update is waited for (block_until_ready) so that its time is not billed to the next phase; the
-phases are the loop's own calls (loop.Run), in its order.
+update (Agent.train_step, which also computes the next behaviour) is waited for so that its time
+is not billed to the next phase; the phases are the loop's own calls (loop.Run), in its order.
 
-    python benchmarks/step_profile.py [--algos td3 sac ddpg] [--steps 1500]
+    python benchmarks/step_profile.py [--algos td3 sac ddpg] [--steps 1500] [--replay erm]
+
+`--replay erm` profiles the paper's method instead (AN2N with a dilemma memory of 25,000 rows,
+key/non-key replay), to show where its cost over uniform replay lies.
 """
 
 from __future__ import annotations
@@ -20,19 +23,21 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
                                    "intra_op_parallelism_threads=1")
 sys.path.insert(0, str(Path(__file__).parent))
 
-from replay_overhead import make_run
+from replay_overhead import fill_memory, make_run
 
 PHASES = ("behaviour", "explore", "env", "add", "sample", "update")
 
 
-def profile(algo: str, steps: int) -> tuple[float, dict[str, float]]:
+def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict[str, float]]:
     import jax
     import numpy as np
 
     with tempfile.TemporaryDirectory() as tmp:
-        r = make_run(algo, "uniform", Path(tmp) / algo, 1000)
+        r = make_run(algo, replay, Path(tmp) / algo, 1000)
         for t in range(1000):
             r.env_step(t)
+        if replay == "erm":
+            fill_memory(r, 25_000)
         for t in range(1000, 1300):  # compile
             r.step(t)
         jax.block_until_ready(r.state)
@@ -40,21 +45,25 @@ def profile(algo: str, steps: int) -> tuple[float, dict[str, float]]:
         start = clock()
         for t in range(1300, 1300 + steps):
             a = clock()
-            obs = np.asarray(r.obs, np.float32)
-            loc, scale = (np.asarray(x) for x in r.agent.behaviour(r.state, obs))
+            beh = r.next_behaviour  # the previous update computed it (Agent.train_step)
+            r.next_behaviour = None
+            if beh is None:
+                beh = r.agent.behaviour(r.state, np.asarray(r.obs, np.float32))
+            loc, scale = (np.asarray(x) for x in beh)
             b = clock()
-            action, _ = r.explorer(r.obs, loc, scale, r.rng, t / r.cfg.total_steps)
+            action, key = r.explorer(r.obs, loc, scale, r.rng, t / r.cfg.total_steps)
             c = clock()
             nxt, reward, terminated, truncated, _ = r.env.step(action.astype(np.float32))
             d = clock()
-            r.replay.add(r.obs, action, float(reward), nxt, bool(terminated))
+            r.replay.add(r.obs, action, float(reward), nxt, bool(terminated), key=key)
             e = clock()
             r.obs = r.env.reset()[0] if terminated or truncated else nxt
             f = clock()
             sample = r.replay.sample(r.cfg.batch_size, r.rng, t / r.cfg.total_steps)
             g = clock()
-            r.state, _ = r.agent.update(r.state, sample.batch)
-            jax.block_until_ready(r.state)
+            r.state, _, r.next_behaviour = r.agent.train_step(r.state, sample.batch,
+                                                              np.asarray(r.obs, np.float32))
+            jax.block_until_ready(r.next_behaviour)
             h = clock()
             for k, dt in zip(PHASES, (b - a, c - b, d - c, e - d, g - f, h - g)):
                 secs[k] += dt
@@ -70,10 +79,11 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--algos", nargs="+", default=["td3", "sac", "ddpg"])
     p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--replay", choices=["uniform", "erm"], default="uniform")
     a = p.parse_args()
     print(f"{'algo':>5} | {'steps/s':>7} | " + " | ".join(f"{k:>9}" for k in PHASES) + "  (ms)")
     for algo in a.algos:
-        sps, ms = profile(algo, a.steps)
+        sps, ms = profile(algo, a.steps, a.replay)
         print(f"{algo:>5} | {sps:>7.0f} | " + " | ".join(f"{ms[k]:>9.3f}" for k in PHASES))
     return 0
 

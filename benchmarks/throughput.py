@@ -88,7 +88,10 @@ def race(runners: dict, blocks: int, block_steps: int) -> dict[str, float]:
 
 
 def sac_floor(repeats: int) -> tuple[float, float]:
-    """(ms of one ermrl SAC update, ms of the same update's matrix products alone)."""
+    """(ms of one ermrl SAC update, ms of the same update's matrix products alone).
+
+    The update is the loop's call (Agent.train_step: the state donated, the next action's
+    behaviour computed with it); the floor counts the update's matrix products only."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -130,11 +133,11 @@ def sac_floor(repeats: int) -> tuple[float, float]:
             out.append((time.perf_counter() - t) * 10)  # ms per call
         return min(out)
 
-    holder = [state]
+    holder, obs = [state], np.zeros(d, np.float32)
 
-    def one_update() -> None:
-        holder[0], m = agent.update(holder[0], batch)
-        jax.block_until_ready(m)
+    def one_update() -> None:  # as the loop calls it: donated state, next behaviour included
+        holder[0], m, behaviour = agent.train_step(holder[0], batch, obs)
+        jax.block_until_ready((m, behaviour))
 
     return best(one_update), best(lambda: jax.block_until_ready(products(mats)))
 

@@ -153,3 +153,34 @@ def test_sac_temperature_drives_entropy_to_target():
         if i >= 3000:
             entropies.append(float(m["entropy"]))
     assert np.mean(entropies) == pytest.approx(-1.0, abs=0.25)
+
+
+@pytest.mark.parametrize("make", [ddpg.make, td3.make, sac.make], ids=["ddpg", "td3", "sac"])
+def test_train_step_is_update_then_behaviour_and_consumes_its_state(make):
+    """The loop's fused call gives, bit for bit, the state and metrics of `update` and the
+    behaviour that a separate call on the new state would, over several steps (TD3's delay
+    included); the state it was given is donated (its buffers deleted), the pure `update`'s
+    is not."""
+    agent = make(CFG, OBS, ACT)
+    pure = agent.init(jax.random.PRNGKey(5))
+    fused = jax.tree.map(jnp.copy, pure)
+    obs = np.random.default_rng(6).standard_normal(OBS).astype(np.float32)
+    for i in range(4):
+        before = fused
+        pure, m_pure = agent.update(pure, batch(10 + i))
+        fused, m_fused, (loc, scale) = agent.train_step(fused, batch(10 + i), obs)
+        assert leaves_equal(pure, fused)
+        assert all(np.array_equal(m_pure[k], m_fused[k], equal_nan=True) for k in m_pure)
+        want_loc, want_scale = agent.behaviour(fused, obs)
+        assert np.array_equal(loc, want_loc) and np.array_equal(scale, want_scale)
+        assert all(x.is_deleted() for x in jax.tree.leaves(before))
+        assert not any(x.is_deleted() for x in jax.tree.leaves(pure))
+
+
+@pytest.mark.parametrize("make", [ddpg.make, td3.make, sac.make], ids=["ddpg", "td3", "sac"])
+def test_init_state_holds_no_buffer_twice(make):
+    """Targets start equal to their networks but as copies: donating a state that held one
+    buffer twice would fail."""
+    leaves = jax.tree.leaves(make(CFG, OBS, ACT).init(jax.random.PRNGKey(0)))
+    pointers = [x.unsafe_buffer_pointer() for x in leaves if x.size > 1]
+    assert len(set(pointers)) == len(pointers)
