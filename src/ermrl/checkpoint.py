@@ -155,8 +155,7 @@ def save(run: Any, t: int) -> None:
             "obs": np.asarray(run.obs)}
     arrays, components = split(tree)
     arrays.update(pytree_arrays(run.state, "agent"))
-    metrics = jax.device_get(jax.tree.map(lambda *xs: jax.numpy.stack(xs), *w["metrics"])) \
-        if w["metrics"] else {}
+    metrics = run.window_metrics()
     arrays.update({f"window/metrics/{k}": np.asarray(v) for k, v in metrics.items()})
     meta = {
         "step": t, "config": to_dict(run.cfg), "dims": [int(run.obs.shape[0]), run.act_dim],

@@ -239,9 +239,8 @@ class Run:
     def check_finite(self) -> dict[str, np.ndarray]:
         """Losses of the current window (naming the first bad step) and every parameter; returns
         the window's losses stacked, for the train.csv row."""
-        w, stacked = self.window, {}
-        if w["metrics"]:
-            stacked = jax.device_get(jax.tree.map(lambda *xs: jnp.stack(xs), *w["metrics"]))
+        w, stacked = self.window, self.window_metrics()
+        if stacked:
             for k, v in stacked.items():
                 # TD3 reports actor_loss = NaN on the updates that do not move the actor.
                 skipped = self.cfg.algo == "td3" and k == "actor_loss"
@@ -254,6 +253,13 @@ class Run:
                         if np.issubdtype(x.dtype, np.floating) and not np.isfinite(x).all())
             self.fail(f"non-finite parameter {name} at step {self.t}")
         return stacked
+
+    def window_metrics(self) -> dict[str, np.ndarray]:
+        """The window's per-update metrics, one host array per name. Read element by element
+        (~1 us each): `jnp.stack` over the window compiled anew for every window length (~1 s,
+        and ERE's episodic windows vary) and took ~60 ms per 1000 updates even when cached."""
+        rows = self.window["metrics"]
+        return {k: np.array([np.asarray(m[k]) for m in rows]) for k in rows[0]} if rows else {}
 
     def checkpoint(self, t: int) -> None:
         self.check_finite()  # a checkpoint is always a good one
