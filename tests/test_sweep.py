@@ -194,3 +194,28 @@ def test_ray_backend_on_a_local_two_cpu_instance(tmp_path):
     for name in ("td3-base-Pendulum-v1-s1", "random-Pendulum-v1-s1"):
         assert results.is_done(out / name)
         assert len(results.read_csv(out / name / "eval.csv")) == 3  # steps 0, 200, 400
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs CPU affinity and two cores")
+def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
+    import re
+
+    from ermrl.executors import slot_cores
+
+    cores = sorted(os.sched_getaffinity(0))
+    assert slot_cores(len(cores) + 1) == [{c} for c in cores] + [{cores[0]}]
+    grid = write_grid(tmp_path / "grid.toml", algos=[], envs=["Pendulum-v1"], seeds=[0, 1],
+                      random=True, overrides={"total_steps": 200, "eval_every": 100,
+                                              "eval_episodes": 1})
+    for flag, expect in (("--pin-cores", "distinct"), ("--no-pin-cores", "all")):
+        out = tmp_path / flag
+        r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2", flag)
+        assert r.returncode == 0, r.stdout + r.stderr
+        seen = [re.search(r"on cores (\[[0-9, ]+\])", (out / "_sweep" / f"random-Pendulum-v1-s{s}.log")
+                          .read_text()).group(1) for s in (0, 1)]
+        placed = [json.loads(x) for x in seen]
+        if expect == "distinct":
+            assert all(len(p) == 1 for p in placed) and placed[0] != placed[1]
+        else:
+            assert placed == [cores, cores]

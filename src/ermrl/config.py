@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
@@ -19,6 +20,7 @@ Algo = Literal["ddpg", "td3", "sac", "random"]
 ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
 ExploreKind = Literal["gaussian", "an2n"]
 
+VARIANT_NAME = re.compile(r"[a-z][a-z0-9_-]{0,39}")
 # Named (replay, explore) pairs: the variants of sweeps, folder names and report rows.
 VARIANTS: dict[str, tuple[str, str]] = {
     "base": ("uniform", "gaussian"),
@@ -205,6 +207,9 @@ class RunConfig:
     experience), cer (newest transition in every batch). docs/replay.md."""
     explore: ExploreKind = "gaussian"
     """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
+    variant_name: str | None = None
+    """Name of a custom variant (a sweep grid's [variants.NAME]) in folder names and reports;
+    unset: the built-in name of the (replay, explore) pair."""
     expl_noise: float = 0.1
     """DDPG/TD3 baseline exploration std (x max_action); not used by SAC or AN2N."""
 
@@ -271,6 +276,8 @@ class RunConfig:
         """Short name of the replay/exploration choice, used in folder names and reports."""
         if self.algo == "random":
             return "random"
+        if self.variant_name is not None:
+            return self.variant_name
         for name, pair in VARIANTS.items():
             if pair == (self.replay, self.explore):
                 return name
@@ -325,6 +332,10 @@ def validate(cfg: RunConfig) -> None:
            f"needs steps >= 0, got {list(c.record_states)}")
     _check(c.algo != "random" or (c.replay, c.explore) == VARIANTS["base"], "algo",
            "random acts uniformly at random: it takes no --replay, --explore or --erm")
+    _check(c.variant_name is None or (VARIANT_NAME.fullmatch(c.variant_name) is not None
+                                      and c.variant_name not in (*VARIANTS, "random")),
+           "variant_name", "must be lower-case letters, digits, '-' or '_' (starting with a "
+           f"letter) and not a built-in variant's name, got '{c.variant_name}'")
     _validate_method(c)
 
 

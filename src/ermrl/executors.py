@@ -60,13 +60,25 @@ def _last_line(log: Path) -> str:
     return lines[-1] if lines else ""
 
 
-def start_worker(config: dict[str, Any], name: str, work: Path) -> tuple[subprocess.Popen, Path]:
+def slot_cores(workers: int) -> list[set[int]] | None:
+    """The cores of each pool slot: slot k gets core k mod n of the n cores this process may use,
+    so that runs side by side never share one (benchmarks/sweep_scaling.py measures the gain).
+    None where affinity is not supported."""
+    if not hasattr(os, "sched_setaffinity"):
+        return None
+    cores = sorted(os.sched_getaffinity(0))
+    return [{cores[k % len(cores)]} for k in range(workers)]
+
+
+def start_worker(config: dict[str, Any], name: str, work: Path,
+                 cores: set[int] | None = None) -> tuple[subprocess.Popen, Path]:
     work.mkdir(parents=True, exist_ok=True)
     spec, log = work / f"{name}.json", work / f"{name}.log"
     results.write_json_atomic(spec, config)
+    pin = None if cores is None else (lambda: os.sched_setaffinity(0, cores))
     with log.open("w") as f:
         proc = subprocess.Popen([sys.executable, "-m", "ermrl.worker", str(spec)], stdout=f,
-                                stderr=subprocess.STDOUT, env=child_env())
+                                stderr=subprocess.STDOUT, env=child_env(), preexec_fn=pin)
     return proc, log
 
 
@@ -83,20 +95,23 @@ Retry = Callable[[Outcome], None]
 
 
 def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, done: Done,
-                  retry: Retry, tick: Tick) -> list[Outcome]:
+                  retry: Retry, tick: Tick, pin: bool = True) -> list[Outcome]:
     queue, running, outcomes = list(cfgs), {}, []
     attempts = dict.fromkeys((c.name for c in cfgs), 0)
+    cores, free = slot_cores(workers) if pin else None, list(range(workers))
     try:
         while queue or running:
             while queue and len(running) < workers:
-                cfg = queue.pop(0)
+                cfg, slot = queue.pop(0), free.pop(0)
                 attempts[cfg.name] += 1
-                proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK)
-                running[cfg.name] = (proc, log, time.perf_counter(), cfg)
+                proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK,
+                                         None if cores is None else cores[slot])
+                running[cfg.name] = (proc, log, time.perf_counter(), cfg, slot)
             time.sleep(0.25)
-            for name, (proc, log, t0, cfg) in list(running.items()):
+            for name, (proc, log, t0, cfg, slot) in list(running.items()):
                 if (rc := proc.poll()) is not None:
                     del running[name]
+                    free.insert(0, slot)
                     o = _outcome(name, rc, t0, log)
                     o.attempts = attempts[name]
                     if not o.ok and retryable(rc) and attempts[name] <= retries:

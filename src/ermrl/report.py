@@ -19,7 +19,7 @@ import tyro
 
 from ermrl import results
 from ermrl.config import VARIANTS
-from ermrl.errors import RunDirError
+from ermrl.errors import ConfigError, RunDirError
 
 ALGO_ORDER = ("random", "ddpg", "td3", "sac")
 DONE, UNFINISHED, MISSING = "done", "unfinished", "missing"
@@ -40,6 +40,8 @@ class ReportArgs:
     """Bootstrap replications of the confidence intervals."""
     seed: int = 0
     """Seed of the bootstrap, so a report is reproducible."""
+    against: str | None = None
+    """Also compare every row with this variant of its algorithm (e.g. 'erm'): P(row > it)."""
 
 
 def label(algo: str, variant: str) -> str:
@@ -218,9 +220,11 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(gt + 0.5 * eq))
 
 
-def aggregates(sc: pd.DataFrame, reps: int, seed: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+def aggregates(sc: pd.DataFrame, reps: int, seed: int,
+               against: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """IQM of normalised final returns with 95% stratified-bootstrap CIs per row, and the
-    probability that each variant improves on its algorithm's base (rliable)."""
+    probability that each variant improves on its algorithm's base (rliable), and on its
+    algorithm's `against` variant when one is named."""
     from rliable import library as rly
 
     # arch (under rliable) warns that RandomState is deprecated; it is what rliable passes on.
@@ -237,19 +241,52 @@ def aggregates(sc: pd.DataFrame, reps: int, seed: int) -> tuple[pd.DataFrame, pd
         rows.append(dict(row=lab, iqm=point[lab][0], ci_low=ci[lab][0][0], ci_high=ci[lab][1][0],
                          runs=m.shape[0], tasks=m.shape[1]))
     pois = []
-    for lab, g in learners.groupby("label", sort=False):
-        algo, variant = g.algo.iloc[0], g.variant.iloc[0]
-        base = label(algo, "base")
-        if variant == "base" or base not in mats or lab not in mats:
-            continue
-        pair = {f"{lab} > {base}": (mats[lab], mats[base])}
-        point, ci = rly.get_interval_estimates(pair, probability_of_improvement,
-                                               reps=reps, random_state=np.random.RandomState(seed))
-        k = next(iter(pair))
-        lo, hi = np.ravel(ci[k])
-        pois.append(dict(comparison=k, p=float(point[k]), ci_low=float(lo), ci_high=float(hi),
-                         runs=mats[lab].shape[0], tasks=len(envs)))
+    for other in ("base", *([against] if against not in (None, "base") else [])):
+        for lab, g in learners.groupby("label", sort=False):
+            algo, variant = g.algo.iloc[0], g.variant.iloc[0]
+            ref = label(algo, other)
+            if variant == other or ref not in mats or lab not in mats:
+                continue
+            x, y = mats[lab], mats[ref]
+            n = min(len(x), len(y))  # rliable's PoI needs as many runs on each side
+            pair = {f"{lab} > {ref}": (x[:n], y[:n])}
+            point, ci = rly.get_interval_estimates(pair, probability_of_improvement, reps=reps,
+                                                   random_state=np.random.RandomState(seed))
+            k = next(iter(pair))
+            lo, hi = np.ravel(ci[k])
+            pois.append(dict(comparison=k, p=float(point[k]), ci_low=float(lo), ci_high=float(hi),
+                             runs=n, tasks=len(envs)))
     return pd.DataFrame(rows), pd.DataFrame(pois)
+
+
+KEY_COLUMNS = ("key_fraction_generated", "key_fraction_batch")
+
+
+def key_fractions(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per row and env, over the finished runs that log them: the share of steps flagged key and
+    the share of key transitions in the minibatches, each run's mean over its train.csv rows
+    after warm-up, then mean ± std over seeds."""
+    rows = []
+    for r in runs[runs.status == DONE].itertuples():
+        path = Path(r.path) / results.TRAIN
+        if not path.is_file():
+            continue
+        t = pd.read_csv(path)
+        if not set(KEY_COLUMNS) & set(t.columns):
+            continue
+        warmup = results.read_config(Path(r.path))["config"].get("warmup_steps", 0)
+        learning = t[t.step > warmup]
+        rows.append(dict(row=r.label, env=r.env, order=r.order, **{
+            c: float(learning[c].mean()) if c in t else np.nan for c in KEY_COLUMNS}))
+    if not rows:
+        return pd.DataFrame()
+    k = pd.DataFrame(rows)
+    g = k.groupby(["row", "env"], sort=False)
+    out = g[list(KEY_COLUMNS)].agg(["mean", "std"])
+    out.columns = [f"{c}_{s}" for c, s in out.columns]
+    out["runs"] = g.size()
+    out["order"] = g.order.first()
+    return out.reset_index().sort_values(["order", "env"]).drop(columns="order")
 
 
 def make_report(args: ReportArgs) -> int:
@@ -259,6 +296,10 @@ def make_report(args: ReportArgs) -> int:
         raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
     out = args.out or args.runs_dir / "report"
     runs, evals = load_runs(args.runs_dir)
+    if args.against is not None and args.against not in set(runs.variant):
+        shown = ", ".join(sorted(set(runs.variant) - {"random"}))
+        raise ConfigError(f"--against '{args.against}': no run of that variant under "
+                          f"'{args.runs_dir}'; the variants there are {shown}")
     out.mkdir(parents=True, exist_ok=True)
     path = write_report(dataclasses.replace(args, out=out), runs, evals)
     n = runs.status.value_counts()

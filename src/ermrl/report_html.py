@@ -58,10 +58,11 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
 Sections = list[dict[str, Any]]
 
 
-def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int) -> tuple[Sections, pd.DataFrame]:
+def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
+          against: str | None = None) -> tuple[Sections, pd.DataFrame]:
     if sc[sc.algo != "random"].empty:
         return [], pd.DataFrame()
-    agg, poi = report.aggregates(sc, reps, seed)
+    agg, poi = report.aggregates(sc, reps, seed, against)
     agg.to_csv(out / "iqm.csv", index=False)
     poi.to_csv(out / "probability_of_improvement.csv", index=False)
     fmt = lambda x: f"{x:.3f}"  # noqa: E731
@@ -84,6 +85,24 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int) -> tuple[Sections, 
     return shown, agg
 
 
+def key_table(runs: pd.DataFrame, out: Path) -> Sections:
+    k = report.key_fractions(runs)
+    if k.empty:
+        return []
+    k.to_csv(out / "key_fractions.csv", index=False)
+    ms = lambda m, s: f"{m:.3f}" + ("" if pd.isna(s) else f" ± {s:.3f}")  # noqa: E731
+    w = pd.DataFrame({
+        "env": k.env, "flagged key (share of steps)": [
+            ms(m, s) for m, s in zip(k.key_fraction_generated_mean, k.key_fraction_generated_std)],
+        "key rows in batches": [
+            ms(m, s) for m, s in zip(k.key_fraction_batch_mean, k.key_fraction_batch_std)],
+        "runs": k.runs.astype(str)}).set_index(k.row)
+    w = w.fillna("–").replace("nan", "–")
+    title = ("Key transitions: share of steps AN2N flagged key and share of key-buffer rows in the "
+             "minibatches (each run's mean after warm-up; mean ± std over seeds)")
+    return [dict(title=title, md=report.markdown(w), html=_html_table(w))]
+
+
 def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
     runs.drop(columns=["order"]).to_csv(out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
@@ -103,8 +122,8 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
     out: Path = args.out
     sc = report.scores(runs, evals)
     sections = [status_table(runs, out), *tables(runs, sc, out, args.paper)]
-    stat_sections, agg = stats(sc, out, args.reps, args.seed)
-    sections += stat_sections
+    stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
+    sections += stat_sections + key_table(runs, out)
     figs = (plots.curves(runs, evals, out) + plots.intervals(agg, out)
             + plots.state_drift(runs, out) + plots.sampler_histogram(out))
     stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")

@@ -1,9 +1,13 @@
 """Grids of runs: a preset or TOML file -> one RunConfig per (env, seed, algorithm, variant).
 
-A grid file names `algos`, `variants` (see config.VARIANTS), `envs`, `seeds`, `random` (add the
-random-policy row) and an `[overrides]` table of RunConfig fields (nested tables for td3, sac,
-erm and an2n). Each run gets its own folder `<out>/<run name>`; `plan` decides which of them are
-still to run. No JAX here: the runs execute in child processes (executors.py).
+A grid file names `algos`, `variants`, `envs`, `seeds`, `random` (add the random-policy row) and
+an `[overrides]` table of RunConfig fields (nested tables for td3, sac, erm and an2n). `variants`
+is a list of built-in names (config.VARIANTS) or a table of tables: `[variants.erm]` runs a
+built-in (its table may pin settings, not change its replay or exploration); `[variants.NAME]`
+with `replay`, `explore` and any overrides defines a custom variant, whose name the run folders,
+config.json and the report's rows carry. Each run gets its own folder `<out>/<run name>`; `plan`
+decides which of them are still to run. No JAX here: the runs execute in child processes
+(executors.py).
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ermrl import results
-from ermrl.config import VARIANTS, RunConfig, from_dict, to_dict, validate
+from ermrl.config import VARIANT_NAME, VARIANTS, RunConfig, from_dict, to_dict, validate
 from ermrl.errors import ConfigError, RunDirError
 
 if sys.version_info >= (3, 11):
@@ -37,6 +41,7 @@ class Grid:
     seeds: tuple[int, ...]
     random: bool = True
     overrides: dict[str, Any] = field(default_factory=dict)
+    custom: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> replay, explore, ...
 
 
 def load_grid(preset: str | None, file: Path | None) -> Grid:
@@ -60,27 +65,63 @@ def load_grid(preset: str | None, file: Path | None) -> Grid:
 
 
 def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
-    known = {f.name for f in dataclasses.fields(Grid)}
+    known = {f.name for f in dataclasses.fields(Grid)} - {"custom"}
     if unknown := sorted(set(raw) - known):
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                           f"a grid has {', '.join(sorted(known))}")
+    variants = raw.get("variants", ("base",))
+    custom = _custom_variants(variants, where) if isinstance(variants, dict) else {}
     try:
-        grid = Grid(algos=tuple(raw.get("algos", ())), variants=tuple(raw.get("variants", ("base",))),
+        grid = Grid(algos=tuple(raw.get("algos", ())), variants=tuple(variants),
                     envs=tuple(raw.get("envs", ())), seeds=tuple(raw.get("seeds", (0,))),
-                    random=bool(raw.get("random", False)), overrides=dict(raw.get("overrides", {})))
+                    random=bool(raw.get("random", False)), overrides=dict(raw.get("overrides", {})),
+                    custom=custom)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
     if not grid.envs or not (grid.algos or grid.random):
         raise ConfigError(f"{where}: needs at least one env and one algorithm (or random = true)")
-    if bad := [v for v in grid.variants if v not in VARIANTS]:
-        raise ConfigError(f"{where}: unknown variant(s) {', '.join(bad)}; choose from "
-                          f"{', '.join(VARIANTS)}")
+    if bad := [v for v in grid.variants if v not in VARIANTS and v not in custom]:
+        raise ConfigError(f"{where}: unknown variant(s) {', '.join(map(str, bad))}; choose from "
+                          f"{', '.join(VARIANTS)} or define one as a [variants.NAME] table")
     if bad := [a for a in grid.algos if a not in ("ddpg", "td3", "sac")]:
         raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from ddpg, td3, "
                           "sac (and random = true for the random row)")
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in grid.seeds):
         raise ConfigError(f"{where}: seeds must be integers, got {list(grid.seeds)}")
     return grid
+
+
+# Keys a variant table may not set: they are the grid's axes or the run's identity.
+IDENTITY = ("algo", "env", "seed", "out", "variant_name", "overwrite")
+
+
+def _custom_variants(tables: dict[str, Any], where: str) -> dict[str, dict[str, Any]]:
+    """`[variants.NAME]` tables -> {NAME: table}. A built-in's table may only pin settings."""
+    custom = {}
+    for name, table in tables.items():
+        at = f"{where}: [variants.{name}]"
+        if not isinstance(table, dict):
+            raise ConfigError(f"{at} must be a table (replay = ..., explore = ..., overrides), "
+                              f"got {table!r}")
+        if bad := sorted(set(IDENTITY) & set(table)):
+            raise ConfigError(f"{at} may not set {', '.join(bad)}: use the grid's algos, envs "
+                              "and seeds")
+        if name in VARIANTS:  # may pin settings (the method's written out), not change its pair
+            pair = (table.get("replay", VARIANTS[name][0]), table.get("explore", VARIANTS[name][1]))
+            if pair != VARIANTS[name]:
+                raise ConfigError(f"{at}: '{name}' is a built-in variant ({VARIANTS[name][0]} "
+                                  f"replay, {VARIANTS[name][1]} exploration); give a variant "
+                                  "with other replay or exploration another name")
+            custom[name] = table
+            continue
+        if name == "random" or VARIANT_NAME.fullmatch(name) is None:
+            raise ConfigError(f"{at}: a variant's name must be lower-case letters, digits, '-' "
+                              "or '_', start with a letter and not be 'random'")
+        if missing := [k for k in ("replay", "explore") if k not in table]:
+            raise ConfigError(f"{at} needs {' and '.join(missing)} (e.g. replay = \"erm\", "
+                              "explore = \"an2n\")")
+        custom[name] = table
+    return custom
 
 
 def apply_settings(grid: Grid, settings: list[str]) -> Grid:
@@ -107,34 +148,54 @@ def _deep_copy(d: dict[str, Any]) -> dict[str, Any]:
     return {k: _deep_copy(v) if isinstance(v, dict) else v for k, v in d.items()}
 
 
-def _merge(base: dict[str, Any], over: dict[str, Any], path: str = "") -> dict[str, Any]:
+def _merge(base: dict[str, Any], over: dict[str, Any], where: str, path: str = "") -> dict[str, Any]:
     out = dict(base)
     for k, v in over.items():
         if k not in base:
-            raise ConfigError(f"unknown setting '{path}{k}' in the grid's overrides")
-        out[k] = _merge(base[k], v, f"{path}{k}.") if isinstance(base[k], dict) else v
+            raise ConfigError(f"{where}: unknown setting '{path}{k}'")
+        if isinstance(base[k], dict):
+            if not isinstance(v, dict):
+                raise ConfigError(f"{where}: '{path}{k}' is a group of settings; set its fields "
+                                  f"({path}{k}.NAME = ...), not '{path}{k}' itself")
+            out[k] = _merge(base[k], v, where, f"{path}{k}.")
+        else:
+            out[k] = v
     return out
 
 
 def expand(grid: Grid, out: Path) -> list[RunConfig]:
     """One config per run, seed-major (every variant of seed 0 first), random runs first."""
-    if forbidden := sorted({"algo", "env", "seed", "replay", "explore", "out"} & set(grid.overrides)):
+    if forbidden := sorted({*IDENTITY, "replay", "explore"} & set(grid.overrides)):
         raise ConfigError(f"the grid's overrides may not set {', '.join(forbidden)}: "
                           "use algos, envs, seeds and variants")
-    base = _merge(to_dict(RunConfig()), grid.overrides)
-    cells: list[dict[str, Any]] = []
+    base = _merge(to_dict(RunConfig()), grid.overrides, "the grid's [overrides]")
+    per_variant = {"random": (base, "the grid's [overrides]")}
+    for v in grid.variants:
+        if v in grid.custom and v not in VARIANTS:
+            at = f"[variants.{v}]"
+            per_variant[v] = (_merge(base, {**grid.custom[v], "variant_name": v}, at), at)
+        elif v in grid.custom:
+            at = f"[variants.{v}]"
+            per_variant[v] = (_merge({**base, "replay": VARIANTS[v][0], "explore": VARIANTS[v][1]},
+                                     grid.custom[v], at), at)
+        else:
+            per_variant[v] = ({**base, "replay": VARIANTS[v][0], "explore": VARIANTS[v][1]},
+                              "the grid's [overrides]")
+    cells: list[tuple[str, dict[str, Any]]] = []
     if grid.random:
-        cells += [dict(algo="random", env=e, seed=s) for s in grid.seeds for e in grid.envs]
-    cells += [dict(algo=a, env=e, seed=s, replay=VARIANTS[v][0], explore=VARIANTS[v][1])
-              for s in grid.seeds for e in grid.envs for a in grid.algos for v in grid.variants]
+        cells += [("random", dict(algo="random", env=e, seed=s)) for s in grid.seeds
+                  for e in grid.envs]
+    cells += [(v, dict(algo=a, env=e, seed=s)) for s in grid.seeds for e in grid.envs
+              for a in grid.algos for v in grid.variants]
     cfgs = []
-    for cell in cells:
+    for v, cell in cells:
+        settings, at = per_variant[v]
         try:
-            cfg = from_dict({**base, **cell, "progress": False})
-        except (TypeError, ValueError) as e:
-            raise ConfigError(f"the grid's overrides do not make a valid config: {e}") from None
-        cfg = dataclasses.replace(cfg, out=out / cfg.name)
-        validate(cfg)
+            cfg = from_dict({**settings, **cell, "progress": False})
+            cfg = dataclasses.replace(cfg, out=out / cfg.name)
+            validate(cfg)
+        except (TypeError, ValueError, ConfigError) as e:
+            raise ConfigError(f"{at} does not make a valid config: {e}") from None
         cfgs.append(cfg)
     _check_envs({c.env for c in cfgs})
     return cfgs
@@ -213,6 +274,8 @@ class SweepArgs:
     """Extra overrides KEY=VALUE for every run, e.g. --set total_steps=20000 an2n.gate=threshold."""
     workers: int = os.cpu_count() or 1
     """Runs at a time (local backend); each run uses one thread."""
+    pin_cores: bool = True
+    """Local backend: hold worker k to core k mod (the cores this process may use)."""
     backend: Literal["local", "ray"] = "local"
     """'local': a pool of worker processes here; 'ray': one Ray task per run."""
     address: str | None = None
@@ -263,7 +326,8 @@ def run_sweep(args: SweepArgs) -> int:
             outcomes = execute_ray(p.todo, out, args.workers, args.address, args.retries, done,
                                    retry, tick)
         else:
-            outcomes = execute_local(p.todo, out, args.workers, args.retries, done, retry, tick)
+            outcomes = execute_local(p.todo, out, args.workers, args.retries, done, retry, tick,
+                                     args.pin_cores)
     finally:
         signal.signal(signal.SIGTERM, old_term)
         bar.close()

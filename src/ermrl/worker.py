@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import traceback
 from pathlib import Path
@@ -21,6 +22,8 @@ def main(argv: list[str]) -> int:
     from ermrl.config import from_dict
     from ermrl.loop import resume, run
 
+    if hasattr(os, "sched_getaffinity"):  # the pool's placement, for its log and its tests
+        print(f"worker pid {os.getpid()} on cores {sorted(os.sched_getaffinity(0))}", flush=True)
     try:
         cfg = from_dict(json.loads(Path(argv[0]).read_text()))
         d = cfg.run_dir()
