@@ -1,34 +1,56 @@
 # Two commands for a newcomer: `make demo` (the main job) and `make test` (the test suite).
-# Both create .venv themselves with the pinned versions in constraints.txt.
+# Each creates .venv itself with the pinned versions in constraints.txt: the demo installs what it
+# needs (ermrl and the report's libraries), the tests add Ray, pytest, TensorBoard and ruff. A
+# test install also serves the demo.
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
-STAMP := $(VENV)/.installed-$(shell cat pyproject.toml constraints.txt | cksum | cut -d' ' -f1)
-export XLA_FLAGS ?= --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1
+HASH := $(shell cat pyproject.toml constraints.txt | cksum | cut -d' ' -f1)
+DEMO_STAMP := $(VENV)/.installed-report-$(HASH)
+TEST_STAMP := $(VENV)/.installed-test-$(HASH)
+PIP_QUIET ?= -q
 
-.PHONY: install demo test lint clean
+.PHONY: install install-demo demo test lint constraints clean
 
-install: $(STAMP)
+install: $(TEST_STAMP)
+install-demo: $(DEMO_STAMP)
 
-$(STAMP): pyproject.toml constraints.txt
-	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -c constraints.txt -e ".[test]"
-	rm -f $(VENV)/.installed-*
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install $(PIP_QUIET) --upgrade pip
+
+$(DEMO_STAMP): pyproject.toml constraints.txt | $(VENV)/bin/python
+	$(BIN)/python -m pip install $(PIP_QUIET) -c constraints.txt -e ".[report]"
+	rm -f $(VENV)/.installed-report-*
 	touch $@
 
-# The main job: the quick preset of the paper's comparison (about 10 minutes on 2 cores; a second
-# `make demo` skips the finished runs), then its report (runs/quick/report/report.html).
-demo: $(STAMP)
+$(TEST_STAMP): pyproject.toml constraints.txt | $(VENV)/bin/python
+	$(BIN)/python -m pip install $(PIP_QUIET) -c constraints.txt -e ".[test]"
+	rm -f $(VENV)/.installed-*
+	touch $@ $(DEMO_STAMP)
+
+# The main job: the quick preset of the paper's comparison (a second `make demo` skips the
+# finished runs), then its report (runs/quick/report/report.html).
+demo: $(DEMO_STAMP)
 	$(BIN)/ermrl sweep --preset quick --out runs/quick
 	$(BIN)/ermrl report runs/quick --out runs/quick/report
 
-test: $(STAMP)
+test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -n 2 -q
 
-lint: $(STAMP)
-	$(BIN)/python -m pip install -q ruff
+lint: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks
+
+# constraints.txt is `pip freeze` of exactly the environment `make test` builds, made in a fresh
+# venv from the current pins (UPGRADE=1: from the newest versions pyproject.toml allows).
+constraints:
+	rm -rf /tmp/ermrl-constraints && $(PYTHON) -m venv /tmp/ermrl-constraints
+	/tmp/ermrl-constraints/bin/python -m pip install -q --upgrade pip
+	/tmp/ermrl-constraints/bin/python -m pip install -q $(if $(UPGRADE),,-c constraints.txt) ".[test]"
+	{ echo "# pip freeze of the environment 'make test' builds (pip install -c constraints.txt -e '.[test]')."; \
+	  echo "# Regenerate with 'make constraints' (UPGRADE=1 for the newest allowed versions)."; \
+	  /tmp/ermrl-constraints/bin/python -m pip freeze --exclude ermrl; } > constraints.txt.new
+	mv constraints.txt.new constraints.txt
 
 clean:
 	rm -rf $(VENV) runs

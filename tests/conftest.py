@@ -1,5 +1,8 @@
 import os
 
-# One thread per test process keeps runs reproducible and CI's two cores shared fairly.
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1")
+from ermrl.threads import single_thread_defaults
+
+# One thread per test process keeps runs reproducible and CI's two cores shared fairly; the same
+# defaults `ermrl train` sets.
+single_thread_defaults()
 os.environ.setdefault("JAX_PLATFORMS", "cpu")

@@ -16,7 +16,12 @@ if TYPE_CHECKING:
 
 
 def train(config: RunConfig) -> Path:
-    """Train one run and return its run folder (see `ermrl.config.RunConfig`)."""
+    """Train one run and return its run folder (see `ermrl.config.RunConfig`). Before JAX's
+    first import this also sets one compute thread, unless XLA_FLAGS or *_NUM_THREADS say
+    otherwise (ermrl.threads)."""
+    from ermrl.threads import single_thread_defaults
+
+    single_thread_defaults()
     from ermrl.loop import run
 
     return run(config)

@@ -105,33 +105,57 @@ def cmd_resume(args: Sequence[str]) -> int:
 
 @dataclasses.dataclass(frozen=True)
 class EvaluateArgs:
-    """Re-evaluate the deterministic policy saved in a run folder (numpy only, no JAX)."""
+    """Re-evaluate the deterministic policy saved in a run folder (numpy only, no JAX), or film
+    it with --video."""
 
     run_dir: tyro.conf.Positional[Path]
     """The run folder (holds config.json and policy.safetensors)."""
-    episodes: int = 10
-    """Number of episodes."""
+    episodes: int | None = None
+    """Number of episodes (default 10; 1 with --video)."""
     seed: int = 1000
     """Seed of the evaluation env."""
+    video: Path | None = None
+    """Film the policy into this .mp4 or .gif (needs the 'video' extra; MuJoCo renders headless
+    through EGL)."""
+    seconds: float = 10.0
+    """With --video: at most this many seconds of film, at the env's frame rate."""
+    size: int = 480
+    """With --video: frame width and height in pixels (MuJoCo envs)."""
 
 
 def cmd_evaluate(args: Sequence[str]) -> int:
     from ermrl import load_policy, results
-    from ermrl.envs import make_env
-    from ermrl.evaluate import episode_returns, evaluate
 
     a = parse(EvaluateArgs, args, "ermrl evaluate")
-    if a.episodes <= 0:
-        raise UsageError(f"--episodes must be a positive integer, got {a.episodes}")
+    episodes = a.episodes if a.episodes is not None else (1 if a.video else 10)
+    if episodes <= 0:
+        raise UsageError(f"--episodes must be a positive integer, got {episodes}")
+    if a.seconds <= 0 or a.size < 16:
+        raise UsageError(f"--seconds must be positive and --size at least 16, got {a.seconds} "
+                         f"and {a.size}")
     config = results.read_config(a.run_dir)["config"]
     if config["algo"] == "random":
         raise UsageError(f"'{a.run_dir}' is a random-policy run: it has no trained policy")
+    if a.video is not None:
+        from ermrl import video
+
+        video.check_target(a.video)
+        policy = load_policy(a.run_dir)
+        images, fps = video.frames(config["env"], policy, episodes, a.seconds, a.seed,
+                                   config.get("max_episode_steps"), a.size)
+        video.write(a.video, images, fps)
+        print(f"{a.video}: {len(images)} frames at {fps:g} fps of {config['algo']} on "
+              f"{config['env']}")
+        return 0
+    from ermrl.envs import make_env
+    from ermrl.evaluate import episode_returns, evaluate
+
     policy = load_policy(a.run_dir)
     # The numpy policy acts in the env's own units, as a deployed policy would.
     env = make_env(config["env"], config.get("max_episode_steps"), rescale=False)
     env.reset(seed=a.seed)
-    rets = episode_returns(evaluate(env, policy, a.episodes))
-    print(f"{a.run_dir}: {config['algo']} on {config['env']}, {a.episodes} episodes: "
+    rets = episode_returns(evaluate(env, policy, episodes))
+    print(f"{a.run_dir}: {config['algo']} on {config['env']}, {episodes} episodes: "
           f"return {rets.mean():.1f} ± {rets.std():.1f} (min {rets.min():.1f}, "
           f"max {rets.max():.1f})")
     return 0
@@ -163,6 +187,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ermrl {__version__}")
         return 0
     name, rest = argv[0], argv[1:]
+    if name in ("train", "resume", "evaluate", "sweep"):
+        from ermrl.threads import single_thread_defaults
+
+        single_thread_defaults()
     if name not in COMMANDS:
         print(f"ermrl: error: unknown command '{name}'; choose one of "
               f"{', '.join(COMMANDS)} (see 'ermrl --help')", file=sys.stderr)

@@ -228,7 +228,10 @@ class RunConfig:
     tau: float = 0.005
     """Soft target update rate."""
     update_every: int = 1
-    """One gradient update every this many env steps after warm-up."""
+    """Gradient updates happen every this many env steps after warm-up."""
+    updates_per_step: int = 1
+    """Updates at each such step, each on its own minibatch (SB3's gradient_steps; the
+    update-to-data ratio is updates_per_step / update_every)."""
     max_episode_steps: int | None = None
     """Override the env's time limit."""
 
@@ -311,6 +314,8 @@ def validate(cfg: RunConfig) -> None:
     _check(c.eval_episodes > 0, "eval_episodes", f"must be a positive integer, got {c.eval_episodes}")
     _check(c.log_every > 0, "log_every", f"must be a positive integer, got {c.log_every}")
     _check(c.update_every > 0, "update_every", f"must be a positive integer, got {c.update_every}")
+    _check(c.updates_per_step > 0, "updates_per_step",
+           f"must be a positive integer, got {c.updates_per_step}")
     _check(len(c.hidden_sizes) > 0 and all(h > 0 for h in c.hidden_sizes), "hidden_sizes",
            f"needs one or more positive widths, got {list(c.hidden_sizes)}")
     _check(c.lr > 0 and math.isfinite(c.lr), "lr", f"must be a positive number, got {c.lr}")

@@ -30,7 +30,7 @@ def _quiet_mujoco() -> None:
     mujoco.set_mju_user_warning(lambda msg: log.debug("mujoco: %s", msg))
 
 
-def _resolve(env_id: str) -> gym.Env | str:
+def _resolve(env_id: str, render_mode: str | None = None) -> gym.Env | str:
     """Import the module of 'module:Name'; return an env (Class) or the id to gym.make."""
     module_name, _, name = env_id.partition(":")
     try:
@@ -39,21 +39,33 @@ def _resolve(env_id: str) -> gym.Env | str:
         raise EnvError(f"cannot import module '{module_name}' of env '{env_id}': {e}") from None
     obj = getattr(module, name, None)
     if isinstance(obj, type) and issubclass(obj, gym.Env):
-        return obj()
+        if render_mode is None:
+            return obj()
+        try:
+            return obj(render_mode=render_mode)
+        except TypeError:
+            raise EnvError(f"env class '{env_id}' takes no render_mode argument, so it cannot "
+                           "be filmed") from None
     return name
 
 
-def make_env(env_id: str, max_episode_steps: int | None = None, rescale: bool = True) -> gym.Env:
+def make_env(env_id: str, max_episode_steps: int | None = None, rescale: bool = True,
+             render_mode: str | None = None, size: int | None = None) -> gym.Env:
     """Build the env, check it is continuous control, and rescale actions to [-1, 1]."""
     _quiet_mujoco()
-    target: gym.Env | str = _resolve(env_id) if ":" in env_id else env_id
+    target: gym.Env | str = _resolve(env_id, render_mode) if ":" in env_id else env_id
     if isinstance(target, gym.Env):
         env = target
         if max_episode_steps is not None:
             env = gym.wrappers.TimeLimit(env, max_episode_steps)
     else:
         try:
-            env = gym.make(target, max_episode_steps=max_episode_steps)
+            render = {} if render_mode is None else {"render_mode": render_mode}
+            try:  # MuJoCo envs take a frame size; others (classic control) do not
+                env = gym.make(target, max_episode_steps=max_episode_steps, **render,
+                               **({} if size is None else {"width": size, "height": size}))
+            except TypeError:
+                env = gym.make(target, max_episode_steps=max_episode_steps, **render)
         except gym.error.Error as e:
             raise EnvError(f"unknown environment '{env_id}' ({e}); list the registered ids with "
                            "python -c 'import gymnasium; gymnasium.pprint_registry()'") from None

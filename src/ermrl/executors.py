@@ -22,11 +22,9 @@ from typing import Any
 from ermrl import results
 from ermrl.config import RunConfig, to_dict
 from ermrl.errors import ConfigError
+from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD
 
 WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
-ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-              "PYTHONUNBUFFERED": "1"}
-XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
 @dataclass
@@ -47,7 +45,9 @@ def retryable(code: int) -> bool:
 
 
 def child_env() -> dict[str, str]:
-    env = {**os.environ, **ONE_THREAD}
+    """A worker computes on one thread: the pool runs one worker per core. The user's own
+    XLA_FLAGS are kept and the single-thread flags appended, as XLA reads the last."""
+    env = {**os.environ, **BLAS_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
     env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {XLA_ONE_THREAD}".strip()
     return env
 

@@ -104,6 +104,8 @@ class Run:
 
     def _train_columns(self) -> list[str]:
         cols = ["step", "episodes", "episode_return", "steps_per_sec", *self.agent.metric_names]
+        if self.cfg.updates_per_step > 1:  # only then: files of N = 1 runs stay as they were
+            cols.append("updates")
         if isinstance(self.explorer, AN2N):
             cols += ["key_fraction_generated", "dilemma_size", "sim_mean", "sim_max"]
         if isinstance(self.replay, DualReplay):
@@ -174,9 +176,10 @@ class Run:
         self.env_step(t)
         if t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0:
             if cfg.updates_per_episode:
-                self.pending_updates += 1
+                self.pending_updates += cfg.updates_per_step
             else:
-                self.update(t)
+                for _ in range(cfg.updates_per_step):
+                    self.update(t)
         if self.pending_updates and (self.at_boundary or t == cfg.total_steps - 1):
             self.update_episode(t, self.pending_updates)
             self.pending_updates = 0
@@ -209,6 +212,7 @@ class Run:
         if w["returns"]:
             row["episode_return"] = float(np.mean(w["returns"]))
         row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
+        row["updates"] = len(w["update_steps"])  # written only where the header has it
         if isinstance(self.explorer, AN2N):
             sims = np.asarray([s for s in w["sims"] if np.isfinite(s)])
             row.update(key_fraction_generated=w["key_gen"] / max(steps, 1),

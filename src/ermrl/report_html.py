@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import base64
 import html
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -126,7 +126,7 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
     sections += stat_sections + key_table(runs, out)
     figs = (plots.curves(runs, evals, out) + plots.intervals(agg, out)
             + plots.state_drift(runs, out) + plots.sampler_histogram(out))
-    stamp = datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     src = html.escape(str(args.runs_dir))
     md = [f"# ermrl report: {args.runs_dir}", f"_{stamp}_", ""]
     body = [f"<h1>ermrl report</h1><p class=note>{src}, {stamp}. Tables: final = the last "

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import signal
-import sys
+import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -24,11 +24,6 @@ from typing import Any, Literal
 from ermrl import results
 from ermrl.config import VARIANT_NAME, VARIANTS, RunConfig, from_dict, to_dict, validate
 from ermrl.errors import ConfigError, RunDirError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 PRESETS = ("quick", "paper")
 

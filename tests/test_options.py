@@ -1,0 +1,63 @@
+"""Several updates per step (updates_per_step) and the single-thread defaults of a plain run."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ermrl import checkpoint, loop, results
+from ermrl.config import EREConfig
+from ermrl.threads import XLA_ONE_THREAD, single_thread_defaults
+from helpers import ermrl, snapshot, tiny
+from test_reliability import without_speed
+
+
+@pytest.mark.parametrize("replay, explore", [("erm", "an2n"), ("ere", "gaussian")])
+def test_three_updates_per_step_are_counted_and_resume_exactly(tmp_path, replay, explore):
+    cfg = tiny(tmp_path / replay, algo="td3", env="Pendulum-v1", replay=replay, explore=explore,
+               total_steps=1000, updates_per_step=3, checkpoint_every=500, keep_checkpoint=True,
+               ere=EREConfig(c_min=100))
+    run_dir = loop.run(cfg)
+    rows = results.read_csv(run_dir / results.TRAIN)
+    assert sum(int(r["updates"]) for r in rows) == 3 * (cfg.total_steps - cfg.warmup_steps)
+    if replay != "ere":  # ERE's episodic updates all fall at the 200-step episodes' ends
+        assert [int(r["updates"]) for r in rows[2:]] == [300] * (len(rows) - 2)
+    want_eval, want_train = (run_dir / "eval.csv").read_bytes(), without_speed(run_dir / "train.csv")
+    (run_dir / results.DONE).unlink()
+    assert checkpoint.saved_step(run_dir) == "600"
+    loop.resume(run_dir)
+    assert (run_dir / "eval.csv").read_bytes() == want_eval
+    assert without_speed(run_dir / "train.csv") == want_train
+
+
+def test_one_update_per_step_keeps_the_old_train_csv_columns(tmp_path):
+    run_dir = loop.run(tiny(tmp_path / "one", algo="td3", env="Pendulum-v1", total_steps=400))
+    assert "updates" not in (run_dir / results.TRAIN).read_text().splitlines()[0].split(",")
+
+
+@pytest.mark.parametrize("n", ["0", "-2"])
+def test_bad_updates_per_step_is_one_line(tmp_path, n):
+    r = ermrl("train", "--updates-per-step", n, "--out", str(tmp_path / "x"))
+    assert r.returncode == 2
+    assert r.stderr.strip() == (f"ermrl train: error: --updates-per-step must be a positive "
+                                f"integer, got {n}")
+    assert snapshot(tmp_path) == {}
+
+
+def test_single_thread_defaults_keep_the_users_own():
+    env = {"XLA_FLAGS": "--mine", "OMP_NUM_THREADS": "4"}
+    assert single_thread_defaults(env)
+    assert env == {"XLA_FLAGS": "--mine", "OMP_NUM_THREADS": "4", "OPENBLAS_NUM_THREADS": "1",
+                   "MKL_NUM_THREADS": "1"}
+
+
+@pytest.mark.parametrize("given, expected", [(None, XLA_ONE_THREAD), ("--mine", "--mine")])
+def test_ermrl_train_sets_one_thread_before_jax(given, expected):
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    if given:
+        env["XLA_FLAGS"] = given
+    code = ("import os, sys; from ermrl.cli import main; main(['train', '--env', 'CartPole-v1']); "
+            "print(os.environ['XLA_FLAGS'])")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert p.stdout.strip() == expected, p.stderr
