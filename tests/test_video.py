@@ -73,3 +73,19 @@ def test_a_missing_video_extra_is_one_line(run_dir, tmp_path, capsys, monkeypatc
     monkeypatch.setattr(builtins, "__import__", no_imageio)
     assert main(["evaluate", str(run_dir), "--video", str(tmp_path / "c.mp4")]) == 2
     assert "videos need the video extra: pip install 'ermrl[video]'" in capsys.readouterr().err
+
+
+def test_report_films_the_best_seed_of_each_row(run_dir, tmp_path):
+    import shutil
+
+    renderer_or_skip()
+    runs = tmp_path / "runs"
+    shutil.copytree(run_dir, runs / run_dir.name)
+    rep = tmp_path / "report"
+    assert main(["report", str(runs), "--out", str(rep), "--reps", "100", "--videos",
+                 "--video-seconds", "0.4"]) == 0
+    clip = rep / "video_td3_invertedpendulum-v5.mp4"
+    assert clip.is_file() and clip.stat().st_size > 0
+    page = (rep / "report.html").read_text()
+    assert '<video controls loop muted src="data:video/mp4;base64,' in page
+    assert "TD3 on InvertedPendulum-v5: td3-base-InvertedPendulum-v5-s0 (final return" in page

@@ -42,6 +42,11 @@ class ReportArgs:
     """Seed of the bootstrap, so a report is reproducible."""
     against: str | None = None
     """Also compare every row with this variant of its algorithm (e.g. 'erm'): P(row > it)."""
+    videos: bool = False
+    """Film the best seed's final policy of every row on every env into the report (needs the
+    'video' extra for MP4; a filmstrip PNG without it)."""
+    video_seconds: float = 5.0
+    """Length of each clip with --videos."""
 
 
 def label(algo: str, variant: str) -> str:
@@ -294,6 +299,8 @@ def make_report(args: ReportArgs) -> int:
 
     if args.reps < 100:
         raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
+    if args.video_seconds <= 0:
+        raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
     out = args.out or args.runs_dir / "report"
     runs, evals = load_runs(args.runs_dir)
     if args.against is not None and args.against not in set(runs.variant):

@@ -11,7 +11,7 @@ from typing import Any
 
 import pandas as pd
 
-from ermrl import plots, report
+from ermrl import plots, report, results
 from ermrl.policy import write_bytes_atomic
 
 METRICS = {"final": "final evaluation return", "mean_all": "mean over all evaluations"}
@@ -103,6 +103,46 @@ def key_table(runs: pd.DataFrame, out: Path) -> Sections:
     return [dict(title=title, md=report.markdown(w), html=_html_table(w))]
 
 
+def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
+    """Per env and row, the best seed's final policy filmed: an MP4 clip, or a filmstrip PNG
+    where ffmpeg is missing; a row that cannot be filmed gets a note instead."""
+    from ermrl import video
+    from ermrl.errors import ErmrlError
+    from ermrl.policy import NumpyPolicy
+
+    try:
+        video.check_target(out / "probe.mp4")
+        ext = "mp4"
+    except ErmrlError:
+        ext = "png"
+    md, body = [], []
+    learners = sc[sc.algo != "random"]
+    for (lab, env), g in learners.groupby(["label", "env"], sort=False):
+        best = g.loc[g["final"].idxmax()]
+        stem = f"video_{lab}_{env}".lower().replace("+", "_").replace(":", "_").replace("/", "_")
+        what = f"{lab} on {env}: {best['name']} (final return {best['final']:.1f})"
+        try:
+            config = results.read_config(Path(best.path))["config"]
+            images, fps = video.frames(env, NumpyPolicy.load(Path(best.path)), 1, seconds, 1000,
+                                       config.get("max_episode_steps"), size=320)
+            if ext == "mp4":
+                video.write(out / f"{stem}.mp4", images, fps)
+            else:
+                video.filmstrip(out / f"{stem}.png", images)
+        except ErmrlError as e:
+            md.append(f"- {what}: not filmed ({e})")
+            body.append(f"<p class=note>{html.escape(what)}: not filmed ({html.escape(str(e))})</p>")
+            continue
+        data = base64.b64encode((out / f"{stem}.{ext}").read_bytes()).decode()
+        tag = (f'<video controls loop muted src="data:video/mp4;base64,{data}"></video>'
+               if ext == "mp4" else f'<img alt="{stem}.png" src="data:image/png;base64,{data}">')
+        md.append(f"- [{what}]({stem}.{ext})")
+        body.append(f"<figure>{tag}<figcaption>{html.escape(what)}</figcaption></figure>")
+    title = ("The best seed's final policy of each row, filmed" +
+             ("" if ext == "mp4" else " (filmstrips: no ffmpeg here; pip install 'ermrl[video]')"))
+    return [dict(title=title, md="\n".join(md), html="".join(body))]
+
+
 def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
     runs.drop(columns=["order"]).to_csv(out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
@@ -124,6 +164,8 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
     sections = [status_table(runs, out), *tables(runs, sc, out, args.paper)]
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
+    if getattr(args, "videos", False):
+        sections += clips(sc, out, args.video_seconds)
     figs = (plots.curves(runs, evals, out) + plots.intervals(agg, out)
             + plots.state_drift(runs, out) + plots.sampler_histogram(out))
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")

@@ -90,3 +90,18 @@ def write(path: Path, images: list[np.ndarray], fps: float) -> None:
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
+
+
+
+def filmstrip(path: Path, images: list[np.ndarray], n: int = 8) -> None:
+    """n frames side by side as one PNG: the stand-in where no ffmpeg is installed."""
+    import io
+
+    import matplotlib.image as mpimg
+
+    from ermrl.policy import write_bytes_atomic
+
+    pick = [images[round(i)] for i in np.linspace(0, len(images) - 1, min(n, len(images)))]
+    buf = io.BytesIO()
+    mpimg.imsave(buf, np.concatenate(pick, axis=1), format="png")
+    write_bytes_atomic(path, buf.getvalue())
