@@ -1,13 +1,14 @@
 """Run-folder contents: the resolved config round-trips, the exported policy matches the JAX one."""
 
 import json
+import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ermrl import load_policy, loop
+from ermrl import load_policy, loop, results
 from ermrl.config import AN2NConfig, RunConfig, from_dict, to_dict
 from helpers import tiny
 
@@ -42,3 +43,24 @@ def test_tensorboard_logging(tmp_path):
     pytest.importorskip("tensorboardX")
     run = loop.run(tiny(tmp_path / "tb", env="Pendulum-v1", total_steps=300, tensorboard=True))
     assert any((run / "tb").iterdir())
+
+
+@pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
+def test_atomic_writes_take_the_mode_of_the_users_umask(tmp_path, umask):
+    from ermrl.policy import write_bytes_atomic
+
+    old = os.umask(umask)
+    try:
+        write_bytes_atomic(tmp_path / "f", b"x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "f").stat().st_mode & 0o777 == 0o666 & ~umask
+
+
+def test_a_random_run_releases_its_lock(tmp_path):
+    from ermrl import loop
+    from ermrl.config import RunConfig
+
+    d = loop.run(RunConfig(algo="random", env="Pendulum-v1", total_steps=200, eval_every=100,
+                           eval_episodes=1, out=tmp_path / "r", progress=False))
+    assert results.is_done(d) and not (d / results.LOCK).exists()

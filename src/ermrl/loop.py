@@ -308,17 +308,20 @@ def run_random(cfg: RunConfig) -> Path:
     validate(cfg)
     env = make_env(cfg.env, cfg.max_episode_steps)
     run_dir = cfg.run_dir()
-    results.create_run_dir(run_dir, cfg.overwrite)
-    obs_dim, act_dim = env_dims(env)
-    results.write_config(run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim, act_dim)
-    rng = np.random.default_rng(cfg.seed)
-    env.reset(seed=cfg.seed + 100)
-    log = results.CsvLog(run_dir / results.EVAL, results.eval_columns(cfg.eval_episodes))
-    with log:
-        for t in [*range(0, cfg.total_steps, cfg.eval_every), cfg.total_steps]:
-            eps = evaluate(env, lambda o: rng.uniform(-1.0, 1.0, act_dim), cfg.eval_episodes)
-            log.row(results.eval_row(t, episode_returns(eps), [len(e.rewards) for e in eps]))
-    results.mark_done(run_dir)
+    lock = results.create_run_dir(run_dir, cfg.overwrite)
+    try:
+        obs_dim, act_dim = env_dims(env)
+        results.write_config(run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim, act_dim)
+        rng = np.random.default_rng(cfg.seed)
+        env.reset(seed=cfg.seed + 100)
+        log = results.CsvLog(run_dir / results.EVAL, results.eval_columns(cfg.eval_episodes))
+        with log:
+            for t in [*range(0, cfg.total_steps, cfg.eval_every), cfg.total_steps]:
+                eps = evaluate(env, lambda o: rng.uniform(-1.0, 1.0, act_dim), cfg.eval_episodes)
+                log.row(results.eval_row(t, episode_returns(eps), [len(e.rewards) for e in eps]))
+        results.mark_done(run_dir)
+    finally:  # the lock file went with the learners' runs but stayed behind in random ones
+        lock.release()
     return run_dir
 
 

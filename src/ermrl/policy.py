@@ -39,9 +39,19 @@ def save_policy(path: Path, actor_params: Any, *, algo: str, act_dim: int,
     write_bytes_atomic(path, save(tensors, metadata=meta))
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 def write_bytes_atomic(path: Path, data: bytes) -> None:
+    """A temporary file beside the target, fsync, rename. mkstemp creates the file 0600; it gets
+    the mode an ordinary open() would give it (0666 less the umask), so results stay readable
+    by the group and others where the user's umask says so."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
