@@ -38,8 +38,12 @@ demo: $(DEMO_STAMP)
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -n 2 -q
 
+# ruff, and no Python file over 400 lines (a module that long is doing two things).
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks
+	@long=$$(find src tests benchmarks -name '*.py' -exec awk 'END { if (NR > 400) \
+	  print FILENAME ": " NR " lines (the ceiling is 400)" }' {} \;); \
+	if [ -n "$$long" ]; then echo "$$long"; exit 1; fi
 
 # constraints.txt is `pip freeze` of exactly the environment `make test` builds, made in a fresh
 # venv from the current pins (UPGRADE=1: from the newest versions pyproject.toml allows).

@@ -1,21 +1,27 @@
-"""Training throughput: ermrl against Stable-Baselines3, side by side in one run.
+"""Training throughput: ermrl against Stable-Baselines3 and sbx (its JAX twin), side by side in
+one run.
 
 On HalfCheetah-v5 with the paper's hyperparameters (2x256, batch 100, lr 1e-3, one update per env
-step), one thread each, after a warm-up: env steps per second (env step + action + update) of SB3
-and of ermrl for SAC, TD3 and DDPG; of ermrl with --erm against ermrl uniform (dilemma memory of
-25,000 rows); and the time of one SAC update against the time of its matrix products alone (the
-floor). Blocks of steps alternate between the contenders so machine noise hits all alike.
+step), one compute thread each, after a warm-up: env steps per second (env step + action + update)
+of SB3, sbx and ermrl for SAC, TD3 and DDPG; of ermrl with --erm against ermrl uniform (dilemma
+memory of 25,000 rows); the time of one SAC update against its matrix products alone (the floor);
+and ermrl SAC with every thread of the process held to one core against free (pinning_gain > 1:
+pinned is faster). Blocks of steps alternate between the contenders so machine noise hits all
+alike. By default the whole process is held to one core (as a sweep worker is); --unpinned leaves
+it free.
 
-    python benchmarks/throughput.py            # ~10 minutes
-    python benchmarks/throughput.py --quick    # under 3 minutes
+    python benchmarks/throughput.py            # ~15 minutes
+    python benchmarks/throughput.py --quick    # ~5 minutes
 
-Needs the bench extra (Stable-Baselines3, torch==2.13.0 CPU). Last line:
-RESULT sac=<ratio> td3=<ratio> ddpg=<ratio> erm_overhead=<fraction> floor_sac=<ratio>
+Needs the bench extra (Stable-Baselines3, sbx-rl, torch==2.13.0 CPU). Last line:
+RESULT sac_vs_sb3=.. sac_vs_sbx=.. td3_vs_sb3=.. td3_vs_sbx=.. ddpg_vs_sb3=.. ddpg_vs_sbx=..
+       erm_overhead=.. floor_sac=.. pinning_gain=.. pinned=0|1
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 import tempfile
@@ -30,16 +36,28 @@ from replay_overhead import fill_memory, make_run
 ENV = "HalfCheetah-v5"
 
 
+def set_all_threads(cores: set[int]) -> None:
+    """Move every thread of this process (JAX's and BLAS's pools included) to these cores:
+    sched_setaffinity(0) alone moves the calling thread only."""
+    for tid in os.listdir("/proc/self/task"):
+        with contextlib.suppress(ProcessLookupError, PermissionError):  # a thread that ended
+            os.sched_setaffinity(int(tid), cores)
+
+
 class SB3Runner:
-    def __init__(self, algo: str, warmup: int) -> None:
+    def __init__(self, algo: str, warmup: int, jax_twin: bool = False) -> None:
         import numpy as np
-        import torch
-        from stable_baselines3 import DDPG, SAC, TD3
         from stable_baselines3.common.noise import NormalActionNoise
 
         from ermrl.envs import make_env
 
-        torch.set_num_threads(1)
+        if jax_twin:
+            from sbx import DDPG, SAC, TD3
+        else:
+            import torch
+            from stable_baselines3 import DDPG, SAC, TD3
+
+            torch.set_num_threads(1)
         env = make_env(ENV, rescale=False)
         n = env.action_space.shape[0]
         kw = dict(learning_rate=1e-3, buffer_size=1_000_000, learning_starts=warmup,
@@ -77,6 +95,17 @@ class ErmrlRunner:
             if self.t % 1000 == 0:
                 r.log_train(self.t)  # the real loop's logging, included in the cost
         return time.perf_counter() - start
+
+
+class Placed:
+    """A runner whose blocks run with the whole process on the given cores."""
+
+    def __init__(self, runner: ErmrlRunner, cores: set[int]) -> None:
+        self.runner, self.cores = runner, cores
+
+    def steps(self, n: int) -> float:
+        set_all_threads(self.cores)
+        return self.runner.steps(n)
 
 
 def race(runners: dict, blocks: int, block_steps: int) -> dict[str, float]:
@@ -144,39 +173,53 @@ def sac_floor(repeats: int) -> tuple[float, float]:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (< 3 minutes)")
+    p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (~5 minutes)")
+    p.add_argument("--unpinned", action="store_true", help="leave the process free on every core")
     a = p.parse_args()
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")  # as loop.run does
+    all_cores = os.sched_getaffinity(0)
+    one = {min(all_cores)}
     blocks, block_steps, warmup = (3, 200, 1000) if a.quick else (8, 500, 2000)
     ratios, rows = {}, []
     with tempfile.TemporaryDirectory() as tmp:
         for algo in ("sac", "td3", "ddpg"):
-            runners = {"sb3": SB3Runner(algo, warmup),
+            set_all_threads(all_cores if a.unpinned else one)
+            runners = {"sb3": SB3Runner(algo, warmup), "sbx": SB3Runner(algo, warmup, True),
                        "ermrl": ErmrlRunner(algo, warmup, Path(tmp) / algo)}
             if algo == "sac":
                 runners["ermrl_erm"] = ErmrlRunner(algo, warmup, Path(tmp) / "erm", erm=True)
             sps = race(runners, blocks, block_steps)
-            ratios[algo] = sps["ermrl"] / sps["sb3"]
+            for peer in ("sb3", "sbx"):
+                ratios[f"{algo}_vs_{peer}"] = sps["ermrl"] / sps[peer]
             rows.append((algo, sps))
-            if "ermrl_erm" in sps:
+            if algo == "sac":
                 ratios["erm_overhead"] = sps["ermrl"] / sps["ermrl_erm"] - 1.0
+                held = race({"pinned": Placed(runners["ermrl"], one),
+                             "free": Placed(runners["ermrl"], all_cores)}, blocks, block_steps)
+                ratios["pinning_gain"] = held["pinned"] / held["free"]
             for r in runners.values():
                 if isinstance(r, ErmrlRunner):
                     r.run.close()
+    set_all_threads(all_cores if a.unpinned else one)
     update_ms, floor_ms = sac_floor(3 if a.quick else 7)
-    print(f"HalfCheetah-v5, 2x256, batch 100, one thread; {blocks} x {block_steps} steps each")
-    print(f"{'algo':>5} | {'SB3 steps/s':>11} | {'ermrl steps/s':>13} | {'ratio':>5} | "
-          f"{'ermrl --erm':>11}")
+    where = "free on all cores" if a.unpinned else f"held to core {min(one)}"
+    print(f"HalfCheetah-v5, 2x256, batch 100, one compute thread, {where}; {blocks} x "
+          f"{block_steps} steps each")
+    print(f"{'algo':>5} | {'SB3':>6} | {'sbx':>6} | {'ermrl':>6} | {'vs SB3':>6} | {'vs sbx':>6} | "
+          f"{'ermrl --erm':>11}   (steps/s)")
     for algo, sps in rows:
         erm = f"{sps['ermrl_erm']:>11.0f}" if "ermrl_erm" in sps else f"{'':>11}"
-        print(f"{algo:>5} | {sps['sb3']:>11.0f} | {sps['ermrl']:>13.0f} | "
-              f"{sps['ermrl'] / sps['sb3']:>4.2f}x | {erm}")
+        print(f"{algo:>5} | {sps['sb3']:>6.0f} | {sps['sbx']:>6.0f} | {sps['ermrl']:>6.0f} | "
+              f"{sps['ermrl'] / sps['sb3']:>5.2f}x | {sps['ermrl'] / sps['sbx']:>5.2f}x | {erm}")
     print(f"SAC update {update_ms:.2f} ms, its matrix products alone {floor_ms:.2f} ms "
-          f"({update_ms / floor_ms:.2f}x the floor)")
-    print(f"RESULT sac={ratios['sac']:.2f} td3={ratios['td3']:.2f} ddpg={ratios['ddpg']:.2f} "
-          f"erm_overhead={ratios['erm_overhead']:.3f} floor_sac={update_ms / floor_ms:.2f}")
+          f"({update_ms / floor_ms:.2f}x the floor); ermrl SAC pinned / free: "
+          f"{ratios['pinning_gain']:.3f}")
+    ratios["floor_sac"] = update_ms / floor_ms
+    print("RESULT " + " ".join(f"{k}={v:.3f}" if k in ("erm_overhead", "pinning_gain")
+                               else f"{k}={v:.2f}" for k, v in ratios.items())
+          + f" pinned={int(not a.unpinned)}")
     return 0
 
 

@@ -47,7 +47,7 @@ def test_tensorboard_logging(tmp_path):
 
 @pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
 def test_atomic_writes_take_the_mode_of_the_users_umask(tmp_path, umask):
-    from ermrl.policy import write_bytes_atomic
+    from ermrl.atomic import write_bytes_atomic
 
     old = os.umask(umask)
     try:

@@ -219,3 +219,23 @@ def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
             assert all(len(p) == 1 for p in placed) and placed[0] != placed[1]
         else:
             assert placed == [cores, cores]
+
+
+def test_a_second_sweep_on_a_running_sweeps_folder_is_refused(tmp_path):
+    grid = write_grid(tmp_path / "grid.toml", algos=[], envs=["Pendulum-v1"], seeds=[0],
+                      random=True, overrides={"total_steps": 200, "eval_every": 100,
+                                              "eval_episodes": 1})
+    out = tmp_path / "runs"
+    from ermrl.executors import WORK
+
+    (out / WORK).mkdir(parents=True)
+    held = results.RunLock(out / WORK, "swept").acquire()  # a sweep that is running
+    before = snapshot(out)
+    r = ermrl("sweep", "--file", str(grid), "--out", str(out))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert f"is being swept by ermrl pid {os.getpid()}" in r.stderr
+    assert snapshot(out) == before
+    held.release()
+    again = ermrl("sweep", "--file", str(grid), "--out", str(out))  # the lock left is taken over
+    assert again.returncode == 0, again.stderr
+    assert "1 done" in again.stdout and not (out / WORK / results.LOCK).exists()

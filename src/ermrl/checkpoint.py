@@ -20,7 +20,6 @@ import dataclasses
 import hashlib
 import json
 import logging
-import os
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +27,9 @@ import jax
 import numpy as np
 
 from ermrl import results
+from ermrl.atomic import write_bytes_atomic
 from ermrl.config import RunConfig, from_dict, to_dict
 from ermrl.errors import RunDirError
-from ermrl.policy import write_bytes_atomic
 
 FORMAT = 1
 FILENAME = results.CHECKPOINT
@@ -113,11 +112,6 @@ def write(run_dir: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) ->
     arrays = {k: np.asarray(v, order="C") for k, v in arrays.items()}
     header = json.dumps({"format": FORMAT, "meta": meta, "sha256": _digest(arrays, meta)})
     write_bytes_atomic(run_dir / FILENAME, save(arrays, metadata={"ermrl": header}))
-    fd = os.open(run_dir, os.O_RDONLY)  # make the rename itself durable
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -149,7 +143,7 @@ def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 
 # -- a Run <-> its checkpoint --------------------------------------------------------------------
 def save(run: Any, t: int) -> None:
-    """Everything run.py's loop needs to continue at step t exactly as if never stopped."""
+    """Everything loop.py's Run needs to continue at step t exactly as if never stopped."""
     w = run.window
     tree = {"replay": run.replay.state(), "explorer": run.explorer.state(),
             "obs": np.asarray(run.obs)}

@@ -1,4 +1,5 @@
-"""`ermrl train | evaluate`: dispatch only. Flags come from the config dataclasses via tyro.
+"""`ermrl train | resume | evaluate | sweep | report`: dispatch only. Flags come from the config
+dataclasses via tyro.
 
 Every user error ends as one line on stderr (`ermrl <cmd>: error: ...`) and exit code 2.
 """
@@ -16,7 +17,7 @@ from typing import TypeVar
 import tyro
 
 from ermrl import __version__
-from ermrl.errors import ErmrlError
+from ermrl.errors import ErmrlError, WriteError
 
 T = TypeVar("T")
 
@@ -202,6 +203,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return e.exit_code
     except BrokenPipeError:  # `ermrl sweep --dry-run | head`
         return 0
+    except OSError as e:  # a write outside a run's loop (config.json, a manifest, a report)
+        then = "free space or fix the folder, then run the same command again"
+        print(f"ermrl {name}: error: {WriteError.of(e, then)}", file=sys.stderr)
+        return WriteError.exit_code
     except KeyboardInterrupt:
         print(f"ermrl {name}: interrupted", file=sys.stderr)
         return 130

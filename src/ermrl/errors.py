@@ -1,5 +1,7 @@
 """Errors that the CLI turns into one clear line and a non-zero exit (no traceback)."""
 
+from __future__ import annotations
+
 
 class ErmrlError(Exception):
     """A user-facing error: the message says what is wrong and how to fix it."""
@@ -23,6 +25,18 @@ class NonFiniteError(ErmrlError):
     """Training produced NaN or inf; the last good checkpoint is kept."""
 
     exit_code = 3
+
+
+class WriteError(ErmrlError):
+    """A file could not be written (a full disk, a lost mount, no permission); every file written
+    before it is intact (atomic writes; CSV rows after the last checkpoint are cut on resume)."""
+
+    exit_code = 4
+
+    @classmethod
+    def of(cls, e: OSError, then: str) -> WriteError:
+        where = f" '{e.filename}'" if e.filename else ""
+        return cls(f"writing{where} failed: {e.strerror or e} (errno {e.errno}); {then}")
 
 
 class Stopped(ErmrlError):

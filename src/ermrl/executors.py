@@ -40,8 +40,9 @@ class Outcome:
 
 def retryable(code: int) -> bool:
     """A process that died or crashed is worth another attempt (it resumes from its checkpoint);
-    bad input (2) and non-finite training (3) would only fail again."""
-    return code not in (0, 2, 3)
+    bad input (2), non-finite training (3) and a failed write (4: a full disk) would only fail
+    again."""
+    return code not in (0, 2, 3, 4)
 
 
 def child_env() -> dict[str, str]:

@@ -17,11 +17,24 @@ from ermrl.dilemma import DilemmaMemory, Episode, QFn, ValueFn, select_dilemma_s
 
 
 class Stateless:
+    """The baselines: no memory, no train.csv columns of their own, nothing to learn from an
+    evaluation round."""
+
+    train_columns: tuple[str, ...] = ()
+    last_sim = float("nan")  # only AN2N measures a similarity
+
     def state(self) -> dict:
         return {}
 
     def restore(self, s: dict) -> None:
         pass
+
+    def observe_evaluation(self, episodes: Sequence[Episode], value: ValueFn | None,
+                           q: QFn | None = None) -> None:
+        pass
+
+    def train_row(self, key_gen: int, steps: int, sims: list[float]) -> dict:
+        return {}
 
 
 class GaussianNoise(Stateless):
@@ -105,6 +118,8 @@ class KeyGate:
 class AN2N:
     """Add Noise to Noise: explore more in states similar to remembered dilemma states."""
 
+    train_columns = ("key_fraction_generated", "dilemma_size", "sim_mean", "sim_max")
+
     def __init__(self, cfg: AN2NConfig, erm: ERMConfig, obs_dim: int, stochastic: bool,
                  gamma: float) -> None:
         self.cfg, self.stochastic, self.gamma = cfg, stochastic, gamma
@@ -124,6 +139,15 @@ class AN2N:
         self.last_sim = float(s["last_sim"])
         if self.obs_mean is not None:
             self.obs_mean.restore(s["obs_mean"])
+
+    def train_row(self, key_gen: int, steps: int, sims: list[float]) -> dict:
+        """The window's share of steps flagged key and its similarities (finite ones only)."""
+        row = {"key_fraction_generated": key_gen / max(steps, 1),
+               "dilemma_size": len(self.memory)}
+        sims = [s for s in sims if np.isfinite(s)]  # checkpoints before 2026-12-16 kept -inf
+        if sims:
+            row.update(sim_mean=float(np.mean(sims)), sim_max=float(np.max(sims)))
+        return row
 
     def _center(self, x: np.ndarray) -> np.ndarray:
         return x if self.obs_mean is None else x - self.obs_mean.mean

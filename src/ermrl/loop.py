@@ -6,6 +6,7 @@ a submodule of the same name once imported.)
 
 from __future__ import annotations
 
+import contextlib
 import io
 import signal
 import threading
@@ -20,14 +21,16 @@ from threadpoolctl import threadpool_limits
 
 from ermrl import checkpoint, results
 from ermrl.algos import make_agent
+from ermrl.atomic import write_bytes_atomic
 from ermrl.config import RunConfig, to_dict, validate
 from ermrl.envs import action_bounds, env_dims, make_env
-from ermrl.errors import ConfigError, NonFiniteError, Stopped
+from ermrl.errors import ConfigError, NonFiniteError, Stopped, WriteError
 from ermrl.evaluate import episode_returns, evaluate
-from ermrl.explore import AN2N, make_explorer
-from ermrl.policy import FILENAME, save_policy, write_bytes_atomic
+from ermrl.explore import make_explorer
+from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
-from ermrl.replay import DualReplay, make_replay
+from ermrl.replay import make_replay
+from ermrl.types import Explorer, Replay
 
 
 def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
@@ -71,8 +74,8 @@ class Run:
     def _build(self, obs_dim: int, saved: Any) -> None:
         cfg = self.cfg
         self.agent = make_agent(cfg, obs_dim, self.act_dim)
-        self.replay = make_replay(cfg, obs_dim, self.act_dim)
-        self.explorer = make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim,
+        self.replay: Replay = make_replay(cfg, obs_dim, self.act_dim)
+        self.explorer: Explorer = make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim,
                                       self.agent.stochastic, cfg.gamma)
         self.rng = np.random.default_rng(cfg.seed)
         self.state = self.agent.init(jax.random.PRNGKey(cfg.seed))
@@ -106,11 +109,7 @@ class Run:
         cols = ["step", "episodes", "episode_return", "steps_per_sec", *self.agent.metric_names]
         if self.cfg.updates_per_step > 1:  # only then: files of N = 1 runs stay as they were
             cols.append("updates")
-        if isinstance(self.explorer, AN2N):
-            cols += ["key_fraction_generated", "dilemma_size", "sim_mean", "sim_max"]
-        if isinstance(self.replay, DualReplay):
-            cols += ["key_fraction_batch", "key_buffer_size", "non_key_buffer_size"]
-        return cols
+        return [*cols, *self.explorer.train_columns, *self.replay.train_columns]
 
     # -- evaluation ------------------------------------------------------------------------------
     def evaluate(self, t: int, observe: bool = True) -> None:
@@ -127,7 +126,7 @@ class Run:
             states = np.concatenate([ep.states for ep in episodes])
             q = np.asarray(agent.q(state, states, agent.act(state, states)))
             record_states(self.run_dir, t, states, q, episodes)
-        if observe and isinstance(self.explorer, AN2N):
+        if observe:
             def value(s: np.ndarray) -> np.ndarray:
                 return np.asarray(agent.q(state, s, agent.act(state, s)))
 
@@ -151,7 +150,7 @@ class Run:
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
-        if isinstance(self.explorer, AN2N):
+        if np.isfinite(self.explorer.last_sim):  # only AN2N measures one
             self.window["sims"].append(self.explorer.last_sim)
         return action, key
 
@@ -198,7 +197,7 @@ class Run:
 
     def update_episode(self, t: int, n: int) -> None:
         """ERE's paper mode: the n updates of the episode that just ended, as one phase."""
-        self.replay.start_phase(n)  # type: ignore[union-attr]
+        self.replay.start_phase(n)
         for _ in range(n):
             self.update(t)
 
@@ -213,16 +212,8 @@ class Run:
             row["episode_return"] = float(np.mean(w["returns"]))
         row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
         row["updates"] = len(w["update_steps"])  # written only where the header has it
-        if isinstance(self.explorer, AN2N):
-            sims = np.asarray([s for s in w["sims"] if np.isfinite(s)])
-            row.update(key_fraction_generated=w["key_gen"] / max(steps, 1),
-                       dilemma_size=len(self.explorer.memory))
-            if sims.size:
-                row.update(sim_mean=float(sims.mean()), sim_max=float(sims.max()))
-        if isinstance(self.replay, DualReplay):
-            row.update(key_buffer_size=len(self.replay.key), non_key_buffer_size=len(self.replay.non))
-            if w["key_batch"]:
-                row["key_fraction_batch"] = float(np.mean(w["key_batch"]))
+        row.update(self.explorer.train_row(w["key_gen"], steps, w["sims"]))
+        row.update(self.replay.train_row(w["key_batch"]))
         self.train_log.row(row)
         if self.tb is not None:
             for k, v in row.items():
@@ -246,8 +237,7 @@ class Run:
         w, stacked = self.window, self.window_metrics()
         if stacked:
             for k, v in stacked.items():
-                # TD3 reports actor_loss = NaN on the updates that do not move the actor.
-                skipped = self.cfg.algo == "td3" and k == "actor_loss"
+                skipped = k in self.agent.skipped_metrics  # NaN where the update skipped it
                 bad = np.flatnonzero(np.isinf(v) if skipped else ~np.isfinite(v))
                 if bad.size:
                     self.fail(f"non-finite {k} ({v[bad[0]]}) at step {w['update_steps'][bad[0]]}")
@@ -392,7 +382,18 @@ def _run(r: Run) -> Path:
             r.evaluate(T, observe=False)
             bar.advance(T, r.last_eval)
         r.finish()
+    except OSError as e:
+        with contextlib.suppress(OSError):  # closing may fail the same way
+            r.close()
+        raise WriteError.of(e, _after_write_error(r)) from None
     except BaseException:
         r.close()
         raise
     return r.run_dir
+
+
+def _after_write_error(r: Run) -> str:
+    if (r.run_dir / checkpoint.FILENAME).is_file():
+        return (f"the last good checkpoint (step {checkpoint.saved_step(r.run_dir)}) is kept: "
+                f"free space, then 'ermrl resume {r.run_dir}'")
+    return "no checkpoint was written yet: free space, then train again with --overwrite"

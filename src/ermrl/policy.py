@@ -7,13 +7,12 @@ act in the env's own units, so a policy can be deployed with numpy alone (no JAX
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from ermrl.atomic import write_bytes_atomic
 from ermrl.errors import RunDirError
 
 FILENAME = "policy.safetensors"
@@ -37,29 +36,6 @@ def save_policy(path: Path, actor_params: Any, *, algo: str, act_dim: int,
     meta = {"format": "ermrl-policy-1", "algo": algo, "act_dim": str(act_dim),
             "action_low": json.dumps(action_low), "action_high": json.dumps(action_high)}
     write_bytes_atomic(path, save(tensors, metadata=meta))
-
-
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
-def write_bytes_atomic(path: Path, data: bytes) -> None:
-    """A temporary file beside the target, fsync, rename. mkstemp creates the file 0600; it gets
-    the mode an ordinary open() would give it (0666 less the umask), so results stay readable
-    by the group and others where the user's umask says so."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 class NumpyPolicy:

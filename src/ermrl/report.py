@@ -22,7 +22,7 @@ from ermrl.config import VARIANTS
 from ermrl.errors import ConfigError, RunDirError
 
 ALGO_ORDER = ("random", "ddpg", "td3", "sac")
-DONE, UNFINISHED, MISSING = "done", "unfinished", "missing"
+DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
 
 
 @dataclass(frozen=True)
@@ -68,22 +68,27 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         raise RunDirError(f"'{root}' is not a folder of runs")
     runs, evals = [], []
     for d in find_runs(root):
+        if (why := results.damage(d)) is not None:
+            runs.append(dict(name=d.name, algo="?", variant="?", env="?", seed=-1, total_steps=0,
+                             status=DAMAGED, last_step=0, path=str(d), reason=why))
+            continue
         info = results.read_config(d)
         c = info["config"]
         name = info.get("name") or d.name
         variant = info.get("variant") or ("random" if c["algo"] == "random" else "base")
-        ev = pd.read_csv(d / results.EVAL) if (d / results.EVAL).is_file() else pd.DataFrame()
+        ev = _read_eval(d / results.EVAL)
         last = int(ev["step"].iloc[-1]) if len(ev) else 0
         status = DONE if results.is_done(d) else UNFINISHED
-        runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"], seed=c["seed"],
-                         total_steps=c["total_steps"], status=status, last_step=last, path=str(d)))
+        runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"],
+                         seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
+                         last_step=last, path=str(d), reason=""))
         if len(ev):
             evals.append(ev[["step", "mean_return"]].assign(name=name))
     seen = {r["name"] for r in runs}
     if (root / results.MANIFEST).is_file():
         for name, m in results.read_json(root / results.MANIFEST)["runs"].items():
             if name not in seen:
-                runs.append(dict(name=name, **m, status=MISSING, last_step=0, path=""))
+                runs.append(dict(name=name, **m, status=MISSING, last_step=0, path="", reason=""))
     if not runs:
         raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
                           "'ermrl sweep' or 'ermrl train' first")
@@ -95,6 +100,15 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
                    for a, v in zip(df.algo, df.variant)]
     ev = (pd.concat(evals) if evals else pd.DataFrame(columns=["step", "mean_return", "name"]))
     return df.sort_values(["order", "env", "seed"]).reset_index(drop=True), ev
+
+
+def _read_eval(path: Path) -> pd.DataFrame:
+    """An eval.csv without the partial last row a killed, unfinished run may have left."""
+    if not path.is_file():
+        return pd.DataFrame()
+    ev = pd.read_csv(path, on_bad_lines="skip")
+    ev = ev[pd.to_numeric(ev["step"], errors="coerce").notna()]
+    return ev.astype({"step": int, "mean_return": float})
 
 
 def scores(runs: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
@@ -311,5 +325,8 @@ def make_report(args: ReportArgs) -> int:
     path = write_report(dataclasses.replace(args, out=out), runs, evals)
     n = runs.status.value_counts()
     print(f"report: {path}  ({n.get(DONE, 0)} runs done, {n.get(UNFINISHED, 0)} unfinished, "
-          f"{n.get(MISSING, 0)} missing)")
+          f"{n.get(MISSING, 0)} missing" + (f", {n[DAMAGED]} damaged" if n.get(DAMAGED) else "")
+          + ")")
+    for r in runs[runs.status == DAMAGED].itertuples():
+        print(f"  damaged {r.path}: {r.reason}")
     return 0

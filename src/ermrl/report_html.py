@@ -12,7 +12,7 @@ from typing import Any
 import pandas as pd
 
 from ermrl import plots, report, results
-from ermrl.policy import write_bytes_atomic
+from ermrl.atomic import write_bytes_atomic
 
 METRICS = {"final": "final evaluation return", "mean_all": "mean over all evaluations"}
 CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
@@ -148,11 +148,11 @@ def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
-                                 (report.DONE, report.UNFINISHED, report.MISSING))
+                                 (report.DONE, report.UNFINISHED, report.MISSING, report.DAMAGED))
     if not_done.empty:
         return dict(title=title, md="Every run is finished.", html="<p>Every run is finished.</p>")
     w = pd.DataFrame({"status": not_done.status, "progress": [
-        f"{r.last_step}/{r.total_steps}" if r.status == report.UNFINISHED else "–"
+        f"{r.last_step}/{r.total_steps}" if r.status == report.UNFINISHED else r.reason or "–"
         for r in not_done.itertuples()]}).set_index(not_done.name)
     return dict(title=title + " (not finished runs are listed, and left out of the tables)",
                 md=report.markdown(w), html=_html_table(w))
@@ -160,8 +160,10 @@ def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
 
 def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
     out: Path = args.out
+    status = status_table(runs, out)
+    runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
     sc = report.scores(runs, evals)
-    sections = [status_table(runs, out), *tables(runs, sc, out, args.paper)]
+    sections = [status, *tables(runs, sc, out, args.paper)]
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):

@@ -22,9 +22,9 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
+from ermrl.atomic import write_bytes_atomic
 from ermrl.config import from_dict, to_dict
 from ermrl.errors import RunDirError
-from ermrl.policy import write_bytes_atomic
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
 LOCK = "LOCK"
@@ -75,8 +75,8 @@ class RunLock:
     its process dies, so a stale LOCK file left by a killed run is simply taken over; the file's
     text names the holder for the refusal message."""
 
-    def __init__(self, run_dir: Path) -> None:
-        self.run_dir, self.fd = Path(run_dir), -1
+    def __init__(self, run_dir: Path, what: str = "written") -> None:
+        self.run_dir, self.fd, self.what = Path(run_dir), -1, what
 
     def acquire(self) -> RunLock:
         fd = os.open(self.run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
@@ -85,8 +85,8 @@ class RunLock:
         except BlockingIOError:
             holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
             os.close(fd)
-            raise RunDirError(f"'{self.run_dir}' is being written by {holder}; wait for it to "
-                              "finish or stop it first") from None
+            raise RunDirError(f"'{self.run_dir}' is being {self.what} by {holder}; wait for it "
+                              "to finish or stop it first") from None
         os.ftruncate(fd, 0)
         stamp = time.strftime("%Y-%m-%d %H:%M:%S")
         os.write(fd, f"ermrl pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode())
@@ -204,11 +204,55 @@ def last_step(run_dir: Path) -> int:
         return 0
 
 
+def damage(run_dir: Path) -> str | None:
+    """Why a run folder cannot be trusted (None if it can): an unreadable config.json, a garbled
+    eval.csv row, DONE without evaluations. A partial last row of an unfinished run is not
+    damage: a kill can leave one, and a resume cuts it."""
+    d = Path(run_dir)
+    try:
+        info = json.loads((d / CONFIG).read_text())
+        if not isinstance(info, dict) or not isinstance(info.get("config"), dict) \
+                or "algo" not in info["config"] or "env" not in info["config"]:
+            return f"{CONFIG} holds no run config"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        return f"{CONFIG} cannot be read ({type(e).__name__}: {str(e)[:60]})"
+    done, path = is_done(d), d / EVAL
+    if not path.is_file():
+        return f"DONE but no {EVAL}" if done else None
+    return _eval_damage(path, done)
+
+
+def _eval_damage(path: Path, done: bool) -> str | None:
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.reader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        return f"{EVAL} cannot be read ({type(e).__name__})"
+    if not rows or rows[0][:2] != ["step", "mean_return"]:
+        return f"{EVAL} has no header" if rows or done else None
+    for i, row in enumerate(rows[1:], start=2):
+        last = i == len(rows)
+        try:
+            if len(row) != len(rows[0]):
+                raise ValueError
+            int(row[0]), float(row[1])
+        except ValueError:
+            if last and not done:
+                break
+            return f"{EVAL} line {i} is garbled"
+    if done and len(rows) < 2:
+        return f"DONE but {EVAL} has no evaluations"
+    return None
+
+
 def read_config(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / CONFIG
     if not path.is_file():
         raise RunDirError(f"'{run_dir}' is not an ermrl run folder (no {CONFIG})")
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
+        info = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise RunDirError(f"'{path}' is corrupt ({e}); the run cannot be read") from None
+    if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
+        raise RunDirError(f"'{path}' holds no run config; the run cannot be read")
+    return info

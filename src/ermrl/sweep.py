@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import shutil
 import signal
 import tomllib
 from dataclasses import dataclass, field
@@ -216,15 +217,24 @@ class Plan:
     done: list[RunConfig]
     resume: list[RunConfig]  # unfinished with a checkpoint: continued from it
     restart: list[RunConfig]  # unfinished before its first checkpoint: run again from the start
+    redo: list[RunConfig] = field(default_factory=list)  # damaged, emptied and run again
 
 
-def plan(cfgs: list[RunConfig]) -> Plan:
-    """Sort runs into done (skipped), unfinished and new; refuse folders that hold something else."""
+def plan(cfgs: list[RunConfig], redo_damaged: bool = False) -> Plan:
+    """Sort runs into done (skipped), unfinished and new; refuse folders that hold something else
+    and damaged runs (unless redo_damaged: they are then run again from the start)."""
     p = Plan([], [], [], [])
     for cfg in cfgs:
         d = cfg.run_dir()
         if not (d / results.CONFIG).is_file():
             results.check_run_dir(d, overwrite=False)  # refuses a non-empty non-run folder
+            p.todo.append(cfg)
+            continue
+        if (why := results.damage(d)) is not None:
+            if not redo_damaged:
+                raise RunDirError(f"'{d}' is damaged ({why}); pass --redo-damaged to run it "
+                                  "again from the start, or move it away")
+            p.redo.append(cfg)
             p.todo.append(cfg)
             continue
         stored = results.comparable(results.read_config(d)["config"])
@@ -279,11 +289,13 @@ class SweepArgs:
     """A run whose process dies or crashes is tried again this many times, from its checkpoint."""
     dry_run: bool = False
     """List the runs and what would happen to each, and exit."""
+    redo_damaged: bool = False
+    """Run damaged run folders (unreadable config.json, garbled eval.csv, DONE without
+    evaluations) again from the start instead of refusing the sweep."""
 
 
 def run_sweep(args: SweepArgs) -> int:
-    from ermrl.executors import WORK, execute_local, execute_ray
-    from ermrl.progress import SweepProgress
+    from ermrl.executors import WORK
 
     if args.workers < 1:
         raise ConfigError(f"--workers must be a positive integer, got {args.workers}")
@@ -294,10 +306,27 @@ def run_sweep(args: SweepArgs) -> int:
     if out.exists() and not out.is_dir():
         raise RunDirError(f"--out '{out}' is a file; give a folder for the sweep")
     cfgs = expand(grid, out)
-    p = plan(cfgs)
+    p = plan(cfgs, args.redo_damaged)
     _print_plan(out, cfgs, p, args)
     if args.dry_run:
         return 0
+    # One sweep per folder: a second would start the same runs (each run's own lock would then
+    # refuse them one by one, as failures). The OS drops the lock when the sweep dies.
+    (out / WORK).mkdir(parents=True, exist_ok=True)
+    lock = results.RunLock(out / WORK, "swept").acquire()
+    try:
+        p = plan(cfgs, args.redo_damaged)  # planned again, now alone
+        for cfg in p.redo:  # asked for: what the damaged folder held goes
+            shutil.rmtree(cfg.run_dir())
+        return _execute(args, out, grid, cfgs, p)
+    finally:
+        lock.release()
+
+
+def _execute(args: SweepArgs, out: Path, grid: Grid, cfgs: list[RunConfig], p: Plan) -> int:
+    from ermrl.executors import WORK, execute_local, execute_ray
+    from ermrl.progress import SweepProgress
+
     write_manifest(out, grid, cfgs)
     cost = {c.name: 0 if c.algo == "random" else c.total_steps for c in p.todo}
     bar = SweepProgress(len(p.todo), cost, lambda name: results.last_step(out / name))
@@ -330,13 +359,14 @@ def run_sweep(args: SweepArgs) -> int:
 
 
 def _print_plan(out: Path, cfgs: list[RunConfig], p: Plan, args: SweepArgs) -> None:
-    new = len(p.todo) - len(p.resume) - len(p.restart)
+    new = len(p.todo) - len(p.resume) - len(p.restart) - len(p.redo)
+    redo = f", {len(p.redo)} damaged to redo" if p.redo else ""
     print(f"sweep {out}: {len(cfgs)} runs, {len(p.done)} already done, {len(p.resume)} to resume, "
-          f"{len(p.restart)} to restart, {new} new; backend {args.backend}")
+          f"{len(p.restart)} to restart{redo}, {new} new; backend {args.backend}")
     if args.dry_run:
         for c in cfgs:
             state = ("done" if c in p.done else "resume" if c in p.resume
-                     else "restart" if c in p.restart else "new")
+                     else "restart" if c in p.restart else "redo" if c in p.redo else "new")
             print(f"  {state:<8} {c.name}")
 
 

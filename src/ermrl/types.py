@@ -1,8 +1,9 @@
-"""Plain data types shared by replay, algorithms and the training loop (numpy only)."""
+"""Plain data types shared by replay, algorithms and the training loop, and the protocols through
+which the loop talks to replays and explorers (numpy only)."""
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -31,3 +32,35 @@ class Sample(NamedTuple):
     """Ring slot of each row, to hand back to `update_priorities`."""
     from_key: np.ndarray
     """True where the row came from ERM's key buffer (diagnostics)."""
+
+
+class Replay(Protocol):
+    """What the training loop needs of a replay (replay/): the loop never asks which one it is."""
+
+    prioritised: bool
+    train_columns: tuple[str, ...]
+
+    def __len__(self) -> int: ...
+    def add(self, obs: Any, action: Any, reward: float, next_obs: Any, terminated: bool,
+            key: bool = False) -> None: ...
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample: ...
+    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None: ...
+    def start_phase(self, k_total: int) -> None: ...
+    def train_row(self, key_batch: list[float]) -> dict: ...
+    def state(self) -> dict: ...
+    def restore(self, s: dict) -> None: ...
+
+
+class Explorer(Protocol):
+    """What the training loop needs of an exploration rule (explore.py)."""
+
+    train_columns: tuple[str, ...]
+    last_sim: float
+    """The latest state's similarity to the dilemma memory (NaN where none is measured)."""
+
+    def __call__(self, obs: np.ndarray, loc: np.ndarray, scale: np.ndarray,
+                 rng: np.random.Generator, progress: float) -> tuple[np.ndarray, bool]: ...
+    def observe_evaluation(self, episodes: Any, value: Any, q: Any = None) -> None: ...
+    def train_row(self, key_gen: int, steps: int, sims: list[float]) -> dict: ...
+    def state(self) -> dict: ...
+    def restore(self, s: dict) -> None: ...

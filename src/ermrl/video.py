@@ -99,7 +99,7 @@ def filmstrip(path: Path, images: list[np.ndarray], n: int = 8) -> None:
 
     import matplotlib.image as mpimg
 
-    from ermrl.policy import write_bytes_atomic
+    from ermrl.atomic import write_bytes_atomic
 
     pick = [images[round(i)] for i in np.linspace(0, len(images) - 1, min(n, len(images)))]
     buf = io.BytesIO()

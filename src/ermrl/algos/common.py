@@ -27,6 +27,8 @@ class Agent(NamedTuple):
       observation under the new parameters, which saves the loop a second call per env step.
     - q(state, obs, action) -> min over the critics of Q(s, a)
     - actor_params(state) -> the actor's parameters, for export
+    - skipped_metrics: metrics that are NaN on the updates that skip them (TD3's actor_loss on
+      its critic-only updates); the loop's finite check lets NaN pass for these, never inf
     """
 
     name: str
@@ -39,6 +41,7 @@ class Agent(NamedTuple):
     q: Callable[[Any, jax.Array, jax.Array], jax.Array]
     actor_params: Callable[[Any], Params]
     metric_names: tuple[str, ...]
+    skipped_metrics: tuple[str, ...] = ()
 
 
 def bundle(name: str, stochastic: bool, init: Callable[[jax.Array], Any],
@@ -47,7 +50,7 @@ def bundle(name: str, stochastic: bool, init: Callable[[jax.Array], Any],
            behaviour: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array]],
            q: Callable[[Params, jax.Array, jax.Array], jax.Array],
            actor_of: Callable[[Any], Params], critic_of: Callable[[Any], Params],
-           metric_names: tuple[str, ...]) -> Agent:
+           metric_names: tuple[str, ...], skipped_metrics: tuple[str, ...] = ()) -> Agent:
     """Jit an algorithm's pure functions into an `Agent`.
 
     `act`, `behaviour` and `q` take the parameters they need, not the state: dispatching a jitted
@@ -61,7 +64,8 @@ def bundle(name: str, stochastic: bool, init: Callable[[jax.Array], Any],
     return Agent(name, stochastic, init, lambda s, o: act_j(actor_of(s), o),
                  lambda s, o: behaviour_j(actor_of(s), o), jax.jit(update),
                  jax.jit(train_step, donate_argnums=0),
-                 lambda s, o, a: q_j(critic_of(s), o, a), actor_of, metric_names)
+                 lambda s, o, a: q_j(critic_of(s), o, a), actor_of, metric_names,
+                 skipped_metrics)
 
 
 def copy_tree(tree: Params) -> Params:

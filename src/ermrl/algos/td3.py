@@ -111,4 +111,5 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         return critic.apply(pc, obs, action).min(axis=0)
 
     return bundle("td3", False, init, update, act, behaviour, q, lambda s: s.actor,
-                  lambda s: s.critic, ("critic_loss", "actor_loss", "q_mean"))
+                  lambda s: s.critic, ("critic_loss", "actor_loss", "q_mean"),
+                  skipped_metrics=("actor_loss",))

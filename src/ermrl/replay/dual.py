@@ -17,7 +17,20 @@ from ermrl.replay.storage import Storage
 from ermrl.types import Batch, Sample
 
 
-class SingleReplay:
+class LoopHooks:
+    """What the training loop may call on any replay and only some use (types.Replay)."""
+
+    train_columns: tuple[str, ...] = ()
+
+    def start_phase(self, k_total: int) -> None:
+        """ERE's episodic mode: the k_total updates of the episode that just ended begin."""
+
+    def train_row(self, key_batch: list[float]) -> dict:
+        """This replay's train.csv values; key_batch: each update's share of key rows."""
+        return {}
+
+
+class SingleReplay(LoopHooks):
     """One ring buffer and one rank sampler (uniform or linear). The base of the one-buffer
     replays: `update_priorities` is a no-op unless `prioritised`."""
 
@@ -67,10 +80,17 @@ def key_count(cfg: ERMConfig, progress: float, batch: int, n_key: int, n_non: in
     return n1
 
 
-class DualReplay:
+class DualReplay(LoopHooks):
     """ERM: key and non-key ring buffers; a batch is `key_count` key rows then the non-key rows."""
 
     prioritised = False
+    train_columns = ("key_fraction_batch", "key_buffer_size", "non_key_buffer_size")
+
+    def train_row(self, key_batch: list[float]) -> dict:
+        row: dict = {"key_buffer_size": len(self.key), "non_key_buffer_size": len(self.non)}
+        if key_batch:
+            row["key_fraction_batch"] = float(np.mean(key_batch))
+        return row
 
     def __init__(self, key: Storage, non: Storage, sampler: Sampler, cfg: ERMConfig) -> None:
         self.key, self.non, self.sampler, self.cfg = key, non, sampler, cfg

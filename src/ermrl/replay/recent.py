@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ermrl.config import EREConfig
-from ermrl.replay.dual import SingleReplay
+from ermrl.replay.dual import LoopHooks, SingleReplay
 from ermrl.replay.samplers import uniform
 from ermrl.replay.storage import Storage
 from ermrl.types import Batch, Sample
@@ -62,7 +62,7 @@ class EREReplay(SingleReplay):
         self.k, self.k_total, self.updates = int(s["k"]), int(s["k_total"]), int(s["updates"])
 
 
-class CombinedReplay:
+class CombinedReplay(LoopHooks):
     """CER: a base replay's batch of bs - 1 (or bs) rows, then the newest transition (weight 1)."""
 
     def __init__(self, base: SingleReplay, extra: bool = False) -> None:
