@@ -1,11 +1,12 @@
-"""Does a sweep of two runs on two cores make twice one run's steps/s? One SAC run alone, then
-two side by side with the pool's pinning (worker k on core k) and without it.
+"""Does a sweep of two runs on two cores make twice one run's steps/s? One SAC run alone (pinned,
+then free), then two side by side with the pool's pinning (worker k on core k) and without it.
 
     python benchmarks/sweep_scaling.py [--steps 6000] [--env HalfCheetah-v5]
 
 Each run: the paper's SAC settings, 1000 warm-up steps, no evaluation until its end. steps/s is
 the mean of the learning-phase train.csv rows (what a run reports). Last line:
-RESULT one=... pinned=... free=... pinned_scaling=... free_scaling=... pinning_gain=...
+RESULT one=... one_free=... pinned=... free=... pinned_scaling=... free_scaling=... pinning_gain=...
+(scalings are against the lone pinned run; pinning_gain is two pinned over two free)
 """
 
 from __future__ import annotations
@@ -38,11 +39,12 @@ def main() -> None:
     a = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         one = sweep(Path(tmp, "one"), [0], a.steps, a.env, True)
+        one_free = sweep(Path(tmp, "one_free"), [0], a.steps, a.env, False)
         pinned = sweep(Path(tmp, "pinned"), [0, 1], a.steps, a.env, True)
         free = sweep(Path(tmp, "free"), [0, 1], a.steps, a.env, False)
-    print(f"one run: {one:.0f} steps/s; two pinned: {pinned:.0f} ({pinned / one:.2f}x); "
-          f"two free: {free:.0f} ({free / one:.2f}x)")
-    print(f"RESULT one={one:.0f} pinned={pinned:.0f} free={free:.0f} "
+    print(f"one run: {one:.0f} steps/s pinned, {one_free:.0f} free; two pinned: {pinned:.0f} "
+          f"({pinned / one:.2f}x); two free: {free:.0f} ({free / one:.2f}x)")
+    print(f"RESULT one={one:.0f} one_free={one_free:.0f} pinned={pinned:.0f} free={free:.0f} "
           f"pinned_scaling={pinned / one:.2f} free_scaling={free / one:.2f} "
           f"pinning_gain={pinned / free:.3f}")
 

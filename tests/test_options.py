@@ -61,3 +61,24 @@ def test_ermrl_train_sets_one_thread_before_jax(given, expected):
             "print(os.environ['XLA_FLAGS'])")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert p.stdout.strip() == expected, p.stderr
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="needs CPU affinity")
+def test_cpu_holds_the_run_to_a_core_and_a_bad_core_is_one_line(tmp_path):
+    core = max(os.sched_getaffinity(0))
+    code = ("import os, sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
+            "print('cores', sorted(os.sched_getaffinity(0))); sys.exit(rc)")
+    args = ["train", "--algo", "td3", "--env", "Pendulum-v1", "--total-steps", "300",
+            "--warmup-steps", "200", "--eval-every", "300", "--eval-episodes", "1",
+            "--hidden-sizes", "16", "16", "--no-progress"]
+    p = subprocess.run([sys.executable, "-c", code, *args, "--cpu", str(core), "--out",
+                        str(tmp_path / "ok")], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert f"cores [{core}]" in p.stdout
+    for bad in ("999", "-1"):
+        r = ermrl(*args, "--cpu", bad, "--out", str(tmp_path / "bad"))
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+        assert "--cpu must be one of the cores this process may use" in r.stderr
+    r = ermrl(*args, "--cpu", "one", "--out", str(tmp_path / "bad"))
+    assert r.returncode == 2 and r.stderr.startswith("ermrl train: error:")
+    assert not (tmp_path / "bad").exists()

@@ -220,9 +220,11 @@ def test_a_killed_sweep_completes_on_the_second_invocation(tmp_path):
     os.killpg(proc.pid, signal.SIGKILL)  # the sweep and its workers
     proc.wait()
     assert not results.is_done(out / "td3-erm-Pendulum-v1-s0")
+    # Seed 1 runs on the other core and may have finished first on a loaded machine.
+    finished = sum(results.is_done(out / f"td3-erm-Pendulum-v1-s{s}") for s in (0, 1))
     r = subprocess.run(cmd, capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "to resume" in r.stdout and "2 done, 0 skipped" in r.stdout
+    assert "to resume" in r.stdout and f"{2 - finished} done, {finished} skipped" in r.stdout
     for seed in (0, 1):
         run = out / f"td3-erm-Pendulum-v1-s{seed}"
         assert results.is_done(run)

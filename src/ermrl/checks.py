@@ -6,6 +6,7 @@ combinations that make no sense.
 from __future__ import annotations
 
 import math
+import os
 
 from ermrl.config import VARIANT_NAME, VARIANTS, RunConfig
 from ermrl.errors import ConfigError
@@ -50,6 +51,7 @@ def check_config(cfg: RunConfig) -> None:
            f"must be >= 0 (0 turns periodic checkpoints off), got {c.checkpoint_every}")
     _check(all(s >= 0 for s in c.record_states), "record_states",
            f"needs steps >= 0, got {list(c.record_states)}")
+    _check_cpu(c.cpu)
     _check(c.algo != "random" or (c.replay, c.explore) == VARIANTS["base"], "algo",
            "random acts uniformly at random: it takes no --replay, --explore or --erm")
     _check(c.variant_name is None or (VARIANT_NAME.fullmatch(c.variant_name) is not None
@@ -97,3 +99,13 @@ def _validate_baselines(c: RunConfig) -> None:
     _check(ere.max_ep_len >= 1, "ere.max_ep_len", f"must be >= 1, got {ere.max_ep_len}")
     _check(not (c.replay == "cer" and c.cer.total == "bs" and c.batch_size < 2), "batch_size",
            "must be >= 2 with --replay cer (one row is the newest transition)")
+
+
+def _check_cpu(cpu: int | None) -> None:
+    if cpu is None:
+        return
+    _check(hasattr(os, "sched_setaffinity"), "cpu", "needs Linux (sched_setaffinity); leave it "
+           "unset here")
+    cores = sorted(os.sched_getaffinity(0))
+    _check(cpu in cores, "cpu", f"must be one of the cores this process may use "
+           f"({', '.join(map(str, cores))}), got {cpu}")

@@ -95,13 +95,15 @@ class ResumeArgs:
 
     run_dir: tyro.conf.Positional[Path]
     """The run folder."""
+    cpu: int | None = None
+    """Hold the resumed run to this core (the result does not change)."""
 
 
 def cmd_resume(args: Sequence[str]) -> int:
     a = parse(ResumeArgs, args, "ermrl resume")
     from ermrl.loop import resume
 
-    return _done(resume(a.run_dir))
+    return _done(resume(a.run_dir, a.cpu))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -241,6 +241,10 @@ class RunConfig:
     """Also log to TensorBoard (needs the 'tensorboard' extra)."""
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
+    cpu: int | None = None
+    """Hold the run's process to this core (Linux). Unset: free, which lets a lone run's XLA
+    thread compute while Python steps the env (docs/performance.md); a sweep holds each of its
+    workers to a core of its own."""
     checkpoint_every: int = 50_000
     """Write a checkpoint at the first episode boundary after every this many steps (and on
     SIGINT/SIGTERM); 0 turns the periodic ones off. `ermrl resume` continues from it exactly."""

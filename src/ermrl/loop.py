@@ -7,7 +7,9 @@ a submodule of the same name once imported.)
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import io
+import os
 import signal
 import threading
 import time
@@ -325,15 +327,20 @@ def run(cfg: RunConfig, resume: bool = False) -> Path:
     """Train one run end to end (or continue it from its checkpoint); returns the run folder."""
     if cfg.algo == "random":
         return run_random(cfg)
+    validate(cfg)
+    if cfg.cpu is not None:  # before JAX's backend starts its threads, which inherit it
+        os.sched_setaffinity(0, {cfg.cpu})
     # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
     # XLA computes on (docs/benchmarks.md, cost of ERM + AN2N).
     with threadpool_limits(limits=1, user_api="blas"):
         return _run(Run(cfg, resume))
 
 
-def resume(run_dir: Path) -> Path:
-    """Continue a stopped or killed run from its last checkpoint (`ermrl resume`)."""
-    return run(checkpoint.config_of(Path(run_dir)), resume=True)
+def resume(run_dir: Path, cpu: int | None = None) -> Path:
+    """Continue a stopped or killed run from its last checkpoint (`ermrl resume`), optionally
+    held to another core than it had."""
+    cfg = checkpoint.config_of(Path(run_dir))
+    return run(dataclasses.replace(cfg, cpu=cpu) if cpu is not None else cfg, resume=True)
 
 
 class _StopOnSignal:

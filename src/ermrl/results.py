@@ -33,7 +33,7 @@ MANIFEST = "sweep.json"  # a sweep's expected runs, read by the report
 # Fields that say where or how a run is shown, not what it computes: a resume or a rerun sweep
 # may change them.
 PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every",
-                "keep_checkpoint")
+                "keep_checkpoint", "cpu")
 
 
 def comparable(config: dict[str, Any]) -> dict[str, Any]:
