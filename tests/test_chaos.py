@@ -6,7 +6,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
 
-import chaos_sweep  # noqa: E402
+import chaos_sweep
 
 
 def test_killed_workers_change_no_result(tmp_path, capsys):

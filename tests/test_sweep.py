@@ -74,7 +74,7 @@ def test_replay_baselines_are_variants_with_their_settings(tmp_path):
     ({"algos": ["td3"], "variants": ["rainbow"], "envs": ["Hopper-v5"]},
      "unknown variant(s) rainbow"),
     ({"algos": ["td3"], "envs": []}, "needs at least one env"),
-    ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": ["a"]}, "seeds must be integers"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": ["a"]}, "seeds must be a list of integers"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"lr_actor": 1}},
      "unknown setting 'lr_actor'"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"seed": 1}}, "may not set seed"),
@@ -104,6 +104,7 @@ def test_plan_skips_done_restarts_unfinished_refuses_others(tmp_path):
     for cfg in cfgs[:2]:  # seed 0 done, seed 1 unfinished
         cfg.run_dir().mkdir()
         results.write_config(cfg.run_dir(), to_dict(cfg), cfg.name, cfg.variant, 3, 1)
+    (cfgs[0].run_dir() / results.EVAL).write_text("step,mean_return\n0,-1.0\n")
     results.mark_done(cfgs[0].run_dir())
     p = plan(cfgs)
     assert [c.name for c in p.done] == [cfgs[0].name]

@@ -37,14 +37,27 @@ class UsageError(ErmrlError):
     pass
 
 
+RULE = set("─-━═╭╮╰╯+ ")
+
+
 def _tyro_message(text: str) -> str:
-    """The first paragraph inside tyro's error box, as one line."""
-    lines = []
-    for raw in text.splitlines():
-        line = raw.strip().strip("│").strip()
-        if raw.strip().startswith("╭") or not line:
+    """The first paragraph inside tyro's error box, as one line. The box comes with Unicode
+    borders and its title in the top edge, or (no terminal) with no borders, the title on a line
+    of its own above a rule; the title ('Invalid choice') is dropped either way."""
+    lines: list[str] = []
+    rows = [r.strip().strip("│|╭╮╰╯+").strip() for r in text.splitlines()]
+    rows = [r for r in rows if r]
+    for i, line in enumerate(rows):
+        if set(line) <= RULE:  # a rule: the box's edge or the line under the first paragraph
+            if i == 1:  # under a title of its own
+                lines = []
+                continue
+            if lines:
+                break
             continue
-        if set(line) <= {"─", "╰", "╯"}:
+        if not lines and (line[0] in "─-" or line.rstrip("─-") != line):  # the box's title
+            continue
+        if line.startswith("For full helptext"):
             break
         lines.append(line)
     return " ".join(lines) or "invalid arguments"

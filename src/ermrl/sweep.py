@@ -65,6 +65,7 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
     if unknown := sorted(set(raw) - known):
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                           f"a grid has {', '.join(sorted(known))}")
+    _check_shapes(raw, where)
     variants = raw.get("variants", ("base",))
     custom = _custom_variants(variants, where) if isinstance(variants, dict) else {}
     try:
@@ -85,6 +86,25 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in grid.seeds):
         raise ConfigError(f"{where}: seeds must be integers, got {list(grid.seeds)}")
     return grid
+
+
+def _check_shapes(raw: dict[str, Any], where: str) -> None:
+    examples = {"algos": '["sac"]', "envs": '["Hopper-v5"]', "seeds": "[0, 1]"}
+    for k, example in examples.items():
+        if k in raw and not (isinstance(raw[k], list)
+                             and all(isinstance(x, int if k == "seeds" else str) for x in raw[k])):
+            kind = "integers" if k == "seeds" else "strings"
+            raise ConfigError(f"{where}: {k} must be a list of {kind} ({k} = {example}), got "
+                              f"{raw[k]!r}")
+    if "variants" in raw and not (isinstance(raw["variants"], dict) or (
+            isinstance(raw["variants"], list) and all(isinstance(v, str) for v in raw["variants"]))):
+        raise ConfigError(f"{where}: variants must be a list of names (variants = [\"base\", "
+                          f"\"erm\"]) or [variants.NAME] tables, got {raw['variants']!r}")
+    if "random" in raw and not isinstance(raw["random"], bool):
+        raise ConfigError(f"{where}: random must be true or false, got {raw['random']!r}")
+    if "overrides" in raw and not isinstance(raw["overrides"], dict):
+        raise ConfigError(f"{where}: overrides must be a table ([overrides] then KEY = VALUE "
+                          f"lines), got {raw['overrides']!r}")
 
 
 # Keys a variant table may not set: they are the grid's axes or the run's identity.
