@@ -293,30 +293,6 @@ def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
     write_bytes_atomic(run_dir / results.STATES / f"step_{t}.npz", buf.getvalue())
 
 
-def run_random(cfg: RunConfig) -> Path:
-    """The paper's Random row: the uniform random policy, evaluated on the usual schedule.
-
-    Nothing learns, so no training steps are taken between evaluations."""
-    validate(cfg)
-    env = make_env(cfg.env, cfg.max_episode_steps)
-    run_dir = cfg.run_dir()
-    lock = results.create_run_dir(run_dir, cfg.overwrite)
-    try:
-        obs_dim, act_dim = env_dims(env)
-        results.write_config(run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim, act_dim)
-        rng = np.random.default_rng(cfg.seed)
-        env.reset(seed=cfg.seed + 100)
-        log = results.CsvLog(run_dir / results.EVAL, results.eval_columns(cfg.eval_episodes))
-        with log:
-            for t in [*range(0, cfg.total_steps, cfg.eval_every), cfg.total_steps]:
-                eps = evaluate(env, lambda o: rng.uniform(-1.0, 1.0, act_dim), cfg.eval_episodes)
-                log.row(results.eval_row(t, episode_returns(eps), [len(e.rewards) for e in eps]))
-        results.mark_done(run_dir)
-    finally:  # the lock file went with the learners' runs but stayed behind in random ones
-        lock.release()
-    return run_dir
-
-
 @jax.jit
 def _all_finite(tree: Any) -> jax.Array:
     leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
@@ -326,6 +302,8 @@ def _all_finite(tree: Any) -> jax.Array:
 def run(cfg: RunConfig, resume: bool = False) -> Path:
     """Train one run end to end (or continue it from its checkpoint); returns the run folder."""
     if cfg.algo == "random":
+        from ermrl.random_policy import run_random
+
         return run_random(cfg)
     validate(cfg)
     if cfg.cpu is not None:  # before JAX's backend starts its threads, which inherit it
