@@ -40,8 +40,8 @@ test: $(TEST_STAMP)
 
 # ruff, and no Python file over 400 lines (a module that long is doing two things).
 lint: $(TEST_STAMP)
-	$(BIN)/ruff check src tests benchmarks
-	@long=$$(find src tests benchmarks -name '*.py' -exec awk 'END { if (NR > 400) \
+	$(BIN)/ruff check src tests benchmarks examples
+	@long=$$(find src tests benchmarks examples -name '*.py' -exec awk 'END { if (NR > 400) \
 	  print FILENAME ": " NR " lines (the ceiling is 400)" }' {} \;); \
 	if [ -n "$$long" ]; then echo "$$long"; exit 1; fi
 

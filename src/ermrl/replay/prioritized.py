@@ -14,6 +14,7 @@ critics) comes back through `update_priorities` after every update.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -75,21 +76,34 @@ class PrioritizedReplay(SingleReplay):
         self.max_leaf = float(s["max_leaf"])
 
 
-def per_priority(alpha: float, eps: float) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda td: (td + eps) ** alpha
+# Small callable classes rather than closures: a replay must pickle (SB3's save_replay_buffer).
+@dataclass(frozen=True)
+class per_priority:
+    alpha: float
+    eps: float
+
+    def __call__(self, td: np.ndarray) -> np.ndarray:
+        return (td + self.eps) ** self.alpha
 
 
-def lap_priority(alpha: float, min_priority: float) -> Callable[[np.ndarray], np.ndarray]:
-    return lambda td: np.maximum(td, min_priority) ** alpha
+@dataclass(frozen=True)
+class lap_priority:
+    alpha: float
+    min_priority: float
+
+    def __call__(self, td: np.ndarray) -> np.ndarray:
+        return np.maximum(td, self.min_priority) ** self.alpha
 
 
-def annealed_beta(beta0: float, beta_end: float, warmup_fraction: float
-                  ) -> Callable[[float], float]:
+@dataclass(frozen=True)
+class annealed_beta:
     """beta0 at the first update (t = warmup) to beta_end at t = T, linear in t."""
-    span = 1.0 - warmup_fraction
 
-    def beta(progress: float) -> float:
-        f = 1.0 if span <= 0 else (progress - warmup_fraction) / span
-        return beta0 + (beta_end - beta0) * min(max(f, 0.0), 1.0)
+    beta0: float
+    beta_end: float
+    warmup_fraction: float
 
-    return beta
+    def __call__(self, progress: float) -> float:
+        span = 1.0 - self.warmup_fraction
+        f = 1.0 if span <= 0 else (progress - self.warmup_fraction) / span
+        return self.beta0 + (self.beta_end - self.beta0) * min(max(f, 0.0), 1.0)
