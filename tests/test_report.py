@@ -10,7 +10,8 @@ from rliable import metrics
 
 from ermrl import report, results
 from ermrl.config import VARIANTS, RunConfig, to_dict
-from ermrl.report import ReportArgs, make_report
+from ermrl.report import ReportArgs
+from ermrl.report_html import make_report
 
 
 def fake_run(root, algo, variant, env, seed, returns, done=True, total=300):

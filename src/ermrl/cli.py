@@ -184,7 +184,8 @@ def cmd_sweep(args: Sequence[str]) -> int:
 
 
 def cmd_report(args: Sequence[str]) -> int:
-    from ermrl.report import ReportArgs, make_report
+    from ermrl.report import ReportArgs
+    from ermrl.report_html import make_report
 
     return make_report(parse(ReportArgs, args, "ermrl report"))
 

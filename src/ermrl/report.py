@@ -6,7 +6,6 @@ imports JAX, so it starts fast on a laptop that holds nothing but the results.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -19,7 +18,7 @@ import tyro
 
 from ermrl import results
 from ermrl.config import VARIANTS
-from ermrl.errors import ConfigError, RunDirError
+from ermrl.errors import RunDirError
 
 ALGO_ORDER = ("random", "ddpg", "td3", "sac")
 DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
@@ -306,27 +305,3 @@ def key_fractions(runs: pd.DataFrame) -> pd.DataFrame:
     out["runs"] = g.size()
     out["order"] = g.order.first()
     return out.reset_index().sort_values(["order", "env"]).drop(columns="order")
-
-
-def make_report(args: ReportArgs) -> int:
-    from ermrl.report_html import write_report
-
-    if args.reps < 100:
-        raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
-    if args.video_seconds <= 0:
-        raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
-    out = args.out or args.runs_dir / "report"
-    runs, evals = load_runs(args.runs_dir)
-    if args.against is not None and args.against not in set(runs.variant):
-        shown = ", ".join(sorted(set(runs.variant) - {"random"}))
-        raise ConfigError(f"--against '{args.against}': no run of that variant under "
-                          f"'{args.runs_dir}'; the variants there are {shown}")
-    out.mkdir(parents=True, exist_ok=True)
-    path = write_report(dataclasses.replace(args, out=out), runs, evals)
-    n = runs.status.value_counts()
-    print(f"report: {path}  ({n.get(DONE, 0)} runs done, {n.get(UNFINISHED, 0)} unfinished, "
-          f"{n.get(MISSING, 0)} missing" + (f", {n[DAMAGED]} damaged" if n.get(DAMAGED) else "")
-          + ")")
-    for r in runs[runs.status == DAMAGED].itertuples():
-        print(f"  damaged {r.path}: {r.reason}")
-    return 0

@@ -1,9 +1,12 @@
 """Writes a report folder: tables as Markdown/CSV/LaTeX, figures as PNG/SVG, report.md and one
-self-contained report.html (figures embedded, so the file can be mailed or attached alone)."""
+self-contained report.html (figures embedded, so the file can be mailed or attached alone).
+`make_report` is `ermrl report`. The computing lives in report.py, which imports nothing of this
+module: one import, one way."""
 
 from __future__ import annotations
 
 import base64
+import dataclasses
 import html
 from datetime import UTC, datetime
 from pathlib import Path
@@ -13,6 +16,7 @@ import pandas as pd
 
 from ermrl import plots, report, results
 from ermrl.atomic import write_bytes_atomic
+from ermrl.errors import ConfigError, RunDirError
 
 METRICS = {"final": "final evaluation return", "mean_all": "mean over all evaluations"}
 CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
@@ -191,3 +195,26 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
             f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
     _write(out / "report.html", page)
     return out / "report.html"
+
+
+def make_report(args: report.ReportArgs) -> int:
+    if args.reps < 100:
+        raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
+    if args.video_seconds <= 0:
+        raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
+    out = args.out or args.runs_dir / "report"
+    runs, evals = report.load_runs(args.runs_dir)
+    if args.against is not None and args.against not in set(runs.variant):
+        shown = ", ".join(sorted(set(runs.variant) - {"random"}))
+        raise ConfigError(f"--against '{args.against}': no run of that variant under "
+                          f"'{args.runs_dir}'; the variants there are {shown}")
+    out.mkdir(parents=True, exist_ok=True)
+    path = write_report(dataclasses.replace(args, out=out), runs, evals)
+    n = runs.status.value_counts()
+    damaged = n.get(report.DAMAGED, 0)
+    print(f"report: {path}  ({n.get(report.DONE, 0)} runs done, "
+          f"{n.get(report.UNFINISHED, 0)} unfinished, {n.get(report.MISSING, 0)} missing"
+          + (f", {damaged} damaged" if damaged else "") + ")")
+    for r in runs[runs.status == report.DAMAGED].itertuples():
+        print(f"  damaged {r.path}: {r.reason}")
+    return 0
