@@ -82,3 +82,14 @@ def test_cpu_holds_the_run_to_a_core_and_a_bad_core_is_one_line(tmp_path):
     r = ermrl(*args, "--cpu", "one", "--out", str(tmp_path / "bad"))
     assert r.returncode == 2 and r.stderr.startswith("ermrl train: error:")
     assert not (tmp_path / "bad").exists()
+
+
+def test_one_list_of_algorithm_names():
+    """config.Algo is the registry: every learner it names has an implementation, and the report
+    orders the rows by it."""
+    from ermrl.algos import REGISTRY
+    from ermrl.config import LEARNERS, RANDOM
+    from ermrl.report import ALGO_ORDER
+
+    assert set(REGISTRY) == set(LEARNERS) and RANDOM not in LEARNERS
+    assert ALGO_ORDER == (RANDOM, *LEARNERS)

@@ -10,9 +10,13 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
+# The one list of algorithm names: the CLI (through Algo), grids, the report and plots read it, and
+# algos.REGISTRY must hold a learner of each (a test checks).
 Algo = Literal["ddpg", "td3", "sac", "random"]
+RANDOM = "random"  # the paper's Random row: evaluation of the uniform random policy, no learner
+LEARNERS: tuple[str, ...] = tuple(a for a in get_args(Algo) if a != RANDOM)
 ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
 ExploreKind = Literal["gaussian", "an2n"]
 

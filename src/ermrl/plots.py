@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from ermrl import results
+from ermrl.config import LEARNERS
 
 Figure = tuple[str, str]
 COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": "tab:orange",
@@ -54,7 +55,7 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
     every row on one task (Figure 7a). Finished runs only."""
     done = runs[runs.status == "done"]
     envs, figs = sorted(done.env.unique()), []
-    for algo in [a for a in ("ddpg", "td3", "sac") if a in set(done.algo)]:
+    for algo in [a for a in LEARNERS if a in set(done.algo)]:
         fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
         for ax, env in zip(axes[0], envs):
             for (variant, lab), g in done[(done.algo == algo) & (done.env == env)].groupby(

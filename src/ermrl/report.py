@@ -17,10 +17,10 @@ import pandas as pd
 import tyro
 
 from ermrl import results
-from ermrl.config import VARIANTS
+from ermrl.config import LEARNERS, RANDOM, VARIANTS
 from ermrl.errors import RunDirError
 
-ALGO_ORDER = ("random", "ddpg", "td3", "sac")
+ALGO_ORDER = (RANDOM, *LEARNERS)
 DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
 
 

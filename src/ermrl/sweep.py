@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ermrl import results
-from ermrl.config import VARIANTS, RunConfig, from_dict, to_dict, validate
+from ermrl.config import LEARNERS, VARIANTS, RunConfig, from_dict, to_dict, validate
 from ermrl.errors import ConfigError, RunDirError
 from ermrl.grids import IDENTITY, check_shapes, custom_variants
 
@@ -81,9 +81,9 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
     if bad := [v for v in grid.variants if v not in VARIANTS and v not in custom]:
         raise ConfigError(f"{where}: unknown variant(s) {', '.join(map(str, bad))}; choose from "
                           f"{', '.join(VARIANTS)} or define one as a [variants.NAME] table")
-    if bad := [a for a in grid.algos if a not in ("ddpg", "td3", "sac")]:
-        raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from ddpg, td3, "
-                          "sac (and random = true for the random row)")
+    if bad := [a for a in grid.algos if a not in LEARNERS]:
+        raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from "
+                          f"{', '.join(LEARNERS)} (and random = true for the random row)")
     if not all(isinstance(s, int) and not isinstance(s, bool) for s in grid.seeds):
         raise ConfigError(f"{where}: seeds must be integers, got {list(grid.seeds)}")
     return grid
