@@ -38,8 +38,9 @@ def run(algo: str, seed: int, steps: int, out: Path) -> list[tuple[int, float, f
                     **kw)
     else:
         model = ERMTD3("MlpPolicy", ENV, **kw)
+    # EvalCallback keeps its results only when given a log_path (evaluations.npz there)
     cb = EvalCallback(make_vec_env(ENV, seed=seed + 1000), eval_freq=5000, n_eval_episodes=10,
-                      deterministic=True, verbose=0)
+                      deterministic=True, verbose=0, log_path=str(out / f"{algo}-s{seed}"))
     t = time.time()
     model.learn(steps, callback=cb)
     rows = [(int(s), float(np.mean(r)), float(np.std(r)))
@@ -56,17 +57,27 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--steps", type=int, default=30_000)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--algos", nargs="+", default=["td3", "ermtd3"], choices=["td3", "ermtd3"])
     p.add_argument("--out", type=Path, default=Path("runs/sb3-hopper"))
+    p.add_argument("--table", action="store_true", help="only print the table of OUT's files")
     a = p.parse_args()
     torch.set_num_threads(1)
     a.out.mkdir(parents=True, exist_ok=True)
-    final: dict[str, list[float]] = {"td3": [], "ermtd3": []}
-    for seed in a.seeds:
-        for algo in final:
-            final[algo].append(run(algo, seed, a.steps, a.out)[-1][1])
-    print(f"\nHopper-v5, {a.steps} steps, final evaluation (10 episodes), seeds {a.seeds}")
-    for algo, v in final.items():
-        print(f"{algo:8s} " + "  ".join(f"{x:7.1f}" for x in v) + f"   mean {np.mean(v):7.1f}")
+    if not a.table:
+        for seed in a.seeds:
+            for algo in a.algos:
+                run(algo, seed, a.steps, a.out)
+    print(f"\n{ENV}: final evaluation (10 episodes) and mean over all evaluations, per seed")
+    for algo in ("td3", "ermtd3"):
+        files = sorted(a.out.glob(f"{algo}-s*.csv"))
+        if not files:
+            continue
+        curves = [np.loadtxt(f, delimiter=",", skiprows=1, ndmin=2) for f in files]
+        final = [c[-1, 1] for c in curves]
+        print(f"{algo:7s} final " + " ".join(f"{x:7.1f}" for x in final)
+              + f"  mean {np.mean(final):7.1f}   all-evaluations mean "
+              + f"{np.mean([c[:, 1].mean() for c in curves]):7.1f}  ({len(files)} seeds, "
+              + f"{int(curves[0][-1, 0])} steps)")
 
 
 if __name__ == "__main__":

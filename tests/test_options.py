@@ -92,4 +92,4 @@ def test_one_list_of_algorithm_names():
     from ermrl.report import ALGO_ORDER
 
     assert set(REGISTRY) == set(LEARNERS) and RANDOM not in LEARNERS
-    assert ALGO_ORDER == (RANDOM, *LEARNERS)
+    assert (RANDOM, *LEARNERS) == ALGO_ORDER

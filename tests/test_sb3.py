@@ -269,3 +269,15 @@ def test_sb3_td3_learns_pendulum_with_the_erm_buffer():
                 action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)), **learn_kw())
     model.learn(10_000)
     assert pendulum_return(model) >= -300
+
+
+def test_two_envs_with_an2n_and_per():
+    from stable_baselines3.common.env_util import make_vec_env
+
+    model = ERMTD3("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2, seed=0), eval_every=300,
+                   eval_episodes=1, **small())
+    model.learn(600)
+    assert model.replay_buffer.size() == 600 and len(model.explorer.memory) == 200
+    per = PERTD3("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2, seed=0), **small())
+    per.learn(400)
+    assert per.replay_buffer.size() == 400

@@ -30,6 +30,7 @@ from ermrl import results
 from ermrl.atomic import write_bytes_atomic
 from ermrl.config import RunConfig, from_dict, to_dict
 from ermrl.errors import RunDirError
+from ermrl.logwindow import LogWindow
 
 FORMAT = 1
 FILENAME = results.CHECKPOINT
@@ -144,21 +145,19 @@ def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
 # -- a Run <-> its checkpoint --------------------------------------------------------------------
 def save(run: Any, t: int) -> None:
     """Everything loop.py's Run needs to continue at step t exactly as if never stopped."""
-    w = run.window
     tree = {"replay": run.replay.state(), "explorer": run.explorer.state(),
             "obs": np.asarray(run.obs)}
     arrays, components = split(tree)
     arrays.update(pytree_arrays(run.state, "agent"))
-    metrics = run.window_metrics()
-    arrays.update({f"window/metrics/{k}": np.asarray(v) for k, v in metrics.items()})
+    window, window_arrays = run.window.state()
+    arrays.update(window_arrays)
     meta = {
         "step": t, "config": to_dict(run.cfg), "dims": [int(run.obs.shape[0]), run.act_dim],
         "components": components, "rng": rng_state(run.rng), "env_rng": run.env_rng,
         "eval_env_rng": rng_state(run.eval_env.unwrapped.np_random),
         "episodes": run.episodes, "last_eval": run.last_eval, "to_record": run.to_record,
         "logs": {"eval": run.eval_log.tell(), "train": run.train_log.tell()},
-        "window": {k: w[k] for k in ("update_steps", "key_batch", "key_gen", "sims", "returns",
-                                     "t_start")} | {"metric_names": sorted(metrics)},
+        "window": window,
     }
     write(run.run_dir, arrays, meta)
 
@@ -180,11 +179,7 @@ def restore(run: Any, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> di
     run.eval_env.unwrapped.np_random = make_rng(meta["eval_env_rng"])
     run.episodes, run.last_eval = meta["episodes"], meta["last_eval"]
     run.to_record = meta["to_record"]
-    w = meta["window"]
-    names = w.pop("metric_names")
-    n = len(w["update_steps"])
-    run.window.update(w, metrics=[{k: arrays[f"window/metrics/{k}"][i] for k in names}
-                                  for i in range(n)])
+    run.window = LogWindow.restore(meta["window"], arrays)
     run.t, run.at_boundary = meta["step"], True
     return meta["logs"]
 

@@ -12,7 +12,6 @@ import io
 import os
 import signal
 import threading
-import time
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +28,7 @@ from ermrl.envs import action_bounds, env_dims, make_env
 from ermrl.errors import ConfigError, NonFiniteError, Stopped, WriteError
 from ermrl.evaluate import episode_returns, evaluate
 from ermrl.explore import make_explorer
+from ermrl.logwindow import LogWindow
 from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
 from ermrl.replay import make_replay
@@ -84,9 +84,7 @@ class Run:
         self.obs, _ = self.env.reset(seed=cfg.seed)
         self.eval_env.reset(seed=cfg.seed + 100)
         self.env_rng: dict | None = None  # the train env's RNG just before its latest reset
-        self.window: dict[str, Any] = {"metrics": [], "update_steps": [], "key_batch": [],
-                                       "key_gen": 0, "sims": [], "returns": [],
-                                       "t0": time.perf_counter(), "t_start": 0}
+        self.window = LogWindow()
         self.episodes, self.ep_return, self.last_eval = 0, 0.0, float("nan")
         self.to_record = sorted(cfg.record_states)
         self.t, self.at_boundary, self.stop_signal = 0, True, 0
@@ -153,7 +151,7 @@ class Run:
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
         if np.isfinite(self.explorer.last_sim):  # only AN2N measures one
-            self.window["sims"].append(self.explorer.last_sim)
+            self.window.sims.append(self.explorer.last_sim)
         return action, key
 
     def env_step(self, t: int) -> None:
@@ -161,12 +159,12 @@ class Run:
         next_obs, reward, terminated, truncated, _ = self.env.step(action.astype(np.float32))
         # Truncation stores the real final observation and terminated = 0, so it bootstraps.
         self.replay.add(self.obs, action, float(reward), next_obs, bool(terminated), key=key)
-        self.window["key_gen"] += int(key)
+        self.window.key_gen += int(key)
         self.ep_return += float(reward)
         self.obs = next_obs
         self.at_boundary = bool(terminated or truncated)
         if self.at_boundary:
-            self.window["returns"].append(self.ep_return)
+            self.window.returns.append(self.ep_return)
             self.episodes, self.ep_return = self.episodes + 1, 0.0
             self.env_rng = checkpoint.rng_state(self.env.unwrapped.np_random)
             self.obs, _ = self.env.reset()
@@ -193,9 +191,9 @@ class Run:
         td = metrics.pop("td_abs")
         if self.replay.prioritised:  # the one host round trip a prioritised replay costs
             self.replay.update_priorities(sample.index, np.asarray(td))
-        self.window["metrics"].append(metrics)
-        self.window["update_steps"].append(t)
-        self.window["key_batch"].append(float(sample.from_key.mean()))
+        self.window.metrics.append(metrics)
+        self.window.update_steps.append(t)
+        self.window.key_batch.append(float(sample.from_key.mean()))
 
     def update_episode(self, t: int, n: int) -> None:
         """ERE's paper mode: the n updates of the episode that just ended, as one phase."""
@@ -206,23 +204,13 @@ class Run:
     # -- logging ---------------------------------------------------------------------------------
     def log_train(self, t: int) -> None:
         stacked = self.check_finite()
-        w, now = self.window, time.perf_counter()
-        steps = t - w["t_start"]
-        row: dict[str, Any] = {"step": t, "episodes": self.episodes,
-                               "steps_per_sec": steps / max(now - w["t0"], 1e-9)}
-        if w["returns"]:
-            row["episode_return"] = float(np.mean(w["returns"]))
-        row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
-        row["updates"] = len(w["update_steps"])  # written only where the header has it
-        row.update(self.explorer.train_row(w["key_gen"], steps, w["sims"]))
-        row.update(self.replay.train_row(w["key_batch"]))
+        row = self.window.row(t, self.episodes, stacked, self.explorer, self.replay)
+        self.window = LogWindow(t_start=t)
         self.train_log.row(row)
         if self.tb is not None:
             for k, v in row.items():
                 if k != "step" and isinstance(v, float | int):
                     self.tb.add_scalar(f"train/{k}", v, t)
-        self.window.update(metrics=[], update_steps=[], key_batch=[], key_gen=0, sims=[],
-                           returns=[], t0=now, t_start=t)
 
     # -- guards and checkpoints ------------------------------------------------------------------
     def fail(self, what: str) -> None:
@@ -236,26 +224,19 @@ class Run:
     def check_finite(self) -> dict[str, np.ndarray]:
         """Losses of the current window (naming the first bad step) and every parameter; returns
         the window's losses stacked, for the train.csv row."""
-        w, stacked = self.window, self.window_metrics()
+        w, stacked = self.window, self.window.stacked()
         if stacked:
             for k, v in stacked.items():
                 skipped = k in self.agent.skipped_metrics  # NaN where the update skipped it
                 bad = np.flatnonzero(np.isinf(v) if skipped else ~np.isfinite(v))
                 if bad.size:
-                    self.fail(f"non-finite {k} ({v[bad[0]]}) at step {w['update_steps'][bad[0]]}")
+                    self.fail(f"non-finite {k} ({v[bad[0]]}) at step {w.update_steps[bad[0]]}")
         if not bool(_all_finite(self.state)):
             leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(self.state))[0]
             name = next(jax.tree_util.keystr(p) for p, x in leaves
                         if np.issubdtype(x.dtype, np.floating) and not np.isfinite(x).all())
             self.fail(f"non-finite parameter {name} at step {self.t}")
         return stacked
-
-    def window_metrics(self) -> dict[str, np.ndarray]:
-        """The window's per-update metrics, one host array per name. Read element by element
-        (~1 us each): `jnp.stack` over the window compiled anew for every window length (~1 s,
-        and ERE's episodic windows vary) and took ~60 ms per 1000 updates even when cached."""
-        rows = self.window["metrics"]
-        return {k: np.array([np.asarray(m[k]) for m in rows]) for k in rows[0]} if rows else {}
 
     def checkpoint(self, t: int) -> None:
         self.check_finite()  # a checkpoint is always a good one
