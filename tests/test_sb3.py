@@ -281,3 +281,26 @@ def test_two_envs_with_an2n_and_per():
     per = PERTD3("MlpPolicy", make_vec_env("Pendulum-v1", n_envs=2, seed=0), **small())
     per.learn(400)
     assert per.replay_buffer.size() == 400
+
+
+@pytest.mark.parametrize("cls", [PrioritizedReplayBuffer, LAPReplayBuffer, EREReplayBuffer,
+                                 CERReplayBuffer, ERMReplayBuffer])
+def test_buffers_pickle_and_go_on_alike(cls):
+    """What save_replay_buffer does: a pickled buffer samples what the original samples."""
+    import pickle
+
+    buf = cls(300, OBS, ACT, device="cpu", seed=5, total_timesteps=300, priorities=True)
+    for o, o2, a, r, key in stream(200):
+        buf.next_keys = np.array([key])
+        buf.add(o[None], o2[None], a[None], np.array([r]), np.array([False]), [{}])
+    copy = pickle.loads(pickle.dumps(buf))
+    for b in (buf, copy):
+        b.progress = 0.5
+    for _ in range(3):
+        x, y = buf.sample(32), copy.sample(32)
+        for u, v in zip(x[:5], y[:5]):
+            torch.testing.assert_close(u, v)
+        if buf.priorities and hasattr(buf.replay, "sum"):
+            td = np.linspace(0, 3, 32)
+            buf.update_priorities(td)
+            copy.update_priorities(td)
