@@ -99,8 +99,9 @@ class ErmrlReplayBuffer(ReplayBuffer):
         self.obs_dim = int(np.prod(self.obs_shape))
         own = set(inspect.signature(self._make).parameters) - {"capacity", "obs_dim", "act_dim"}
         if set(kwargs) - own:
-            raise ValueError(f"{name} takes no option {sorted(set(kwargs) - own)}; its own "
-                             f"are {sorted(own)} (and SB3's buffer arguments)")
+            known = ", ".join([*sorted(own), "total_timesteps", "seed"])
+            raise ValueError(f"{name} has no option {', '.join(sorted(set(kwargs) - own))}; "
+                             f"it takes {known} (and SB3's buffer arguments)")
         self.replay = self._make(buffer_size, self.obs_dim, self.action_dim, **kwargs)
         self.added = 0  # transitions added (all envs)
         self.next_keys: np.ndarray | None = None  # set by AN2N before each add
