@@ -36,7 +36,8 @@ def nbytes(buf) -> int:
     r = buf.replay
     stores = [getattr(r, k) for k in ("storage", "key", "non") if hasattr(r, k)] or \
         [r.base.storage]
-    trees = sum(level.nbytes for t in (getattr(r, "sum", None), getattr(r, "min", None))
+    sampler = getattr(r, "sampler", None)
+    trees = sum(level.nbytes for t in (getattr(sampler, "sum", None), getattr(sampler, "min", None))
                 if t is not None for level in t.levels)
     return sum(s.nbytes for s in stores) + trees
 

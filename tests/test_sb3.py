@@ -97,7 +97,7 @@ def test_per_weights_are_ermrls_for_the_same_priorities():
         buf.update_priorities(td)
         own.update_priorities(want.index, td)
     # and the weights are PER's: (p_i / p_min)^-beta over the whole buffer, p = (|d| + eps)^alpha
-    leaves = own.sum.leaves(np.arange(200))
+    leaves = own.sampler.sum.leaves(np.arange(200))
     beta = annealed_beta(0.4, 1.0, 0.1)(1.0)
     buf.progress = 1.0
     buf.sample(32)
@@ -147,7 +147,7 @@ def test_ere_episodic_phases_follow_episodes():
                           ere=dict(mode="episodic"))
     for i, (o, o2, a, r, _) in enumerate(stream(7)):
         buf.add(o[None], o2[None], a[None], np.array([r]), np.array([i == 4]), [{}])
-    assert buf.replay.k_total == 5 and buf.episode_steps == 2
+    assert buf.replay.sampler.k_total == 5 and buf.episode_steps == 2
 
 
 @pytest.mark.parametrize("make, message", [
@@ -228,7 +228,7 @@ def test_each_algorithm_runs_and_updates_what_it_owns(cls, kw):
     if cls in (ERMSAC, ERMDDPG):
         assert len(model.explorer.memory) > 0
     else:  # the TD errors came back: the leaves are no longer all the first priority
-        leaves = buf.replay.sum.leaves(np.arange(buf.size()))
+        leaves = buf.replay.sampler.sum.leaves(np.arange(buf.size()))
         assert len(np.unique(leaves)) > 100
 
 
@@ -301,7 +301,7 @@ def test_buffers_pickle_and_go_on_alike(cls):
         x, y = buf.sample(32), copy.sample(32)
         for u, v in zip(x[:5], y[:5]):
             torch.testing.assert_close(u, v)
-        if buf.priorities and hasattr(buf.replay, "sum"):
+        if buf.replay.prioritised:
             td = np.linspace(0, 3, 32)
             buf.update_priorities(td)
             copy.update_priorities(td)

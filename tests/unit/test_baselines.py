@@ -117,14 +117,14 @@ def add(replay, n):
 def test_per_new_transition_gets_the_largest_priority_so_far():
     r, _ = per()
     add(r, 10)
-    assert np.all(r.sum.leaves(np.arange(10)) == 1.0)  # p_max starts at 1
+    assert np.all(r.sampler.sum.leaves(np.arange(10)) == 1.0)  # p_max starts at 1
     r.update_priorities(np.array([2, 5]), np.array([3.0, 0.5]))
     add(r, 1)
-    assert r.sum.leaves(np.array([10]))[0] == pytest.approx((3.0 + 1e-6) ** 0.6)
-    assert r.max_leaf == pytest.approx((3.0 + 1e-6) ** 0.6)
+    assert r.sampler.sum.leaves(np.array([10]))[0] == pytest.approx((3.0 + 1e-6) ** 0.6)
+    assert r.sampler.max_leaf == pytest.approx((3.0 + 1e-6) ** 0.6)
     r.update_priorities(np.array([2]), np.array([0.0]))  # p_max never decreases
     add(r, 1)
-    assert r.sum.leaves(np.array([11]))[0] == pytest.approx((3.0 + 1e-6) ** 0.6)
+    assert r.sampler.sum.leaves(np.array([11]))[0] == pytest.approx((3.0 + 1e-6) ** 0.6)
 
 
 def test_per_with_alpha_zero_is_uniform():
@@ -187,7 +187,7 @@ def test_lap_leaves_are_at_least_one_and_it_gives_no_weights():
     add(r, 60)
     td = np.random.default_rng(9).exponential(1.0, 60)
     r.update_priorities(np.arange(60), td)
-    leaves = r.sum.leaves(np.arange(60))
+    leaves = r.sampler.sum.leaves(np.arange(60))
     assert np.all(leaves >= 1.0)
     np.testing.assert_allclose(leaves, np.maximum(td, 1.0) ** 0.4)
     assert r.sample(100, np.random.default_rng(0), 0.5).batch.weight is None
@@ -312,7 +312,7 @@ def test_cer_over_per_gives_the_newest_weight_one_and_updates_its_priority():
     s = r.sample(10, np.random.default_rng(17), 0.5)
     assert s.batch.weight[-1] == 1.0 and s.index[-1] == 19 and r.prioritised
     r.update_priorities(s.index, np.full(10, 4.0))
-    assert r.base.sum.leaves(np.array([19]))[0] == pytest.approx((4.0 + 1e-6) ** 0.6)
+    assert r.base.sampler.sum.leaves(np.array([19]))[0] == pytest.approx((4.0 + 1e-6) ** 0.6)
 
 
 # -- state for checkpoints ---------------------------------------------------------------------

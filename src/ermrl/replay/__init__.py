@@ -1,5 +1,6 @@
-"""Replay: storage (ring arrays) x sampler (ranks or a sum tree) x mixing (one buffer, ERM's
-key/non-key pair, or the newest transition appended).
+"""Replay: storage (ring arrays) x sampler x mixing (one buffer, ERM's key/non-key pair, or the
+newest transition appended). A sampler is a rank function (uniform, linear) or a stateful
+`Sampler` (PER and LAP: `PrioritySampler`; ERE: `RecentSampler`) under one `SingleReplay`.
 
 Every replay has `add(..., key=)`, `sample(n, rng, progress) -> Sample`, `update_priorities(
 slots, td_abs)` (a no-op unless `prioritised`), `state()`/`restore()` and `len()`.
@@ -9,15 +10,21 @@ from __future__ import annotations
 
 from ermrl.config import RunConfig
 from ermrl.replay.dual import DualReplay, SingleReplay, key_count, key_fraction
-from ermrl.replay.prioritized import PrioritizedReplay, annealed_beta, lap_priority, per_priority
-from ermrl.replay.recent import CombinedReplay, EREReplay, ere_window
-from ermrl.replay.samplers import SAMPLERS, Sampler, linear, uniform
+from ermrl.replay.prioritized import (
+    PrioritizedReplay,
+    PrioritySampler,
+    annealed_beta,
+    lap_priority,
+    per_priority,
+)
+from ermrl.replay.recent import CombinedReplay, EREReplay, RecentSampler, ere_window
+from ermrl.replay.samplers import SAMPLERS, RankFn, RankSampler, Sampler, linear, uniform
 from ermrl.replay.storage import Storage
 
 Replay = SingleReplay | DualReplay | CombinedReplay
 
 
-def _per(cfg: RunConfig, storage: Storage) -> PrioritizedReplay:
+def _per(cfg: RunConfig, storage: Storage) -> SingleReplay:
     p = cfg.per
     beta = annealed_beta(p.beta0, p.beta_end, cfg.warmup_steps / cfg.total_steps)
     return PrioritizedReplay(storage, per_priority(p.alpha, p.eps), beta, p.weight_norm)
@@ -47,6 +54,6 @@ def make_replay(cfg: RunConfig, obs_dim: int, act_dim: int) -> Replay:
 
 
 __all__ = ["SAMPLERS", "CombinedReplay", "DualReplay", "EREReplay", "PrioritizedReplay",
-           "Replay", "Sampler", "SingleReplay", "Storage", "annealed_beta", "ere_window",
-           "key_count", "key_fraction", "lap_priority", "linear", "make_replay", "per_priority",
-           "uniform"]
+           "PrioritySampler", "RankFn", "RankSampler", "RecentSampler", "Replay", "Sampler",
+           "SingleReplay", "Storage", "annealed_beta", "ere_window", "key_count", "key_fraction",
+           "lap_priority", "linear", "make_replay", "per_priority", "uniform"]

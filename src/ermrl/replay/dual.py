@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ermrl.config import ERMConfig
-from ermrl.replay.samplers import Sampler
+from ermrl.replay.samplers import RankFn, RankSampler, Sampler
 from ermrl.replay.storage import Storage
 from ermrl.types import Batch, Sample
 
@@ -31,32 +31,41 @@ class LoopHooks:
 
 
 class SingleReplay(LoopHooks):
-    """One ring buffer and one rank sampler (uniform or linear). The base of the one-buffer
-    replays: `update_priorities` is a no-op unless `prioritised`."""
+    """One ring buffer and one sampler: a rank function (uniform, linear) or a stateful Sampler
+    (PER's and LAP's sum trees, ERE's shrinking window)."""
 
-    prioritised = False
-
-    def __init__(self, storage: Storage, sampler: Sampler) -> None:
-        self.storage, self.sampler = storage, sampler
+    def __init__(self, storage: Storage, sampler: Sampler | RankFn) -> None:
+        self.storage = storage
+        self.sampler: Sampler = sampler if hasattr(sampler, "sample") else RankSampler(sampler)
+        self.prioritised = self.sampler.prioritised
 
     def __len__(self) -> int:
         return len(self.storage)
 
     def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
+        slot = self.storage.ptr
         self.storage.add(obs, action, reward, next_obs, terminated)
+        self.sampler.on_add(slot)
 
     def state(self) -> dict:
-        return {"storage": self.storage.state()}
+        return {"storage": self.storage.state(), **self.sampler.state()}
 
     def restore(self, s: dict) -> None:
         self.storage.restore(s["storage"])
+        self.sampler.restore(s)
 
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
-        slots = self.storage.slots(self.sampler(len(self.storage), n, rng))
-        return Sample(self.storage.gather_slots(slots), slots, np.zeros(n, bool))
+        slots, weight = self.sampler.sample(self.storage, n, rng, progress)
+        batch = self.storage.gather_slots(slots)
+        if weight is not None:
+            batch = batch._replace(weight=weight)
+        return Sample(batch, slots, np.zeros(n, bool))
 
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
-        pass
+        self.sampler.update(index, td_abs)
+
+    def start_phase(self, k_total: int) -> None:
+        self.sampler.start_phase(k_total)
 
 
 def key_fraction(cfg: ERMConfig, progress: float) -> float:
@@ -92,7 +101,7 @@ class DualReplay(LoopHooks):
             row["key_fraction_batch"] = float(np.mean(key_batch))
         return row
 
-    def __init__(self, key: Storage, non: Storage, sampler: Sampler, cfg: ERMConfig) -> None:
+    def __init__(self, key: Storage, non: Storage, sampler: RankFn, cfg: ERMConfig) -> None:
         self.key, self.non, self.sampler, self.cfg = key, non, sampler, cfg
 
     def __len__(self) -> int:

@@ -19,61 +19,64 @@ from dataclasses import dataclass
 import numpy as np
 
 from ermrl.replay.dual import SingleReplay
-from ermrl.replay.samplers import uniform
+from ermrl.replay.samplers import RankSampler
 from ermrl.replay.storage import Storage
 from ermrl.replay.sumtree import MinTree, SumTree
-from ermrl.types import Sample
 
 
-class PrioritizedReplay(SingleReplay):
+class PrioritySampler(RankSampler):
+    """Proportional sampling from a sum tree over ring slots, with PER's importance weights."""
+
     prioritised = True
 
-    def __init__(self, storage: Storage, priority: Callable[[np.ndarray], np.ndarray],
+    def __init__(self, capacity: int, priority: Callable[[np.ndarray], np.ndarray],
                  beta: Callable[[float], float] | None = None,
                  weight_norm: str = "buffer") -> None:
         """priority: |delta| -> leaf value; beta: progress t/T -> IS exponent (None: no
         weights); weight_norm: 'buffer' (exact maximum weight, a min-tree) or 'batch'."""
-        super().__init__(storage, uniform)
         self.priority, self.beta, self.weight_norm = priority, beta, weight_norm
-        self.sum = SumTree(storage.capacity)
-        self.min = MinTree(storage.capacity) if beta is not None and weight_norm == "buffer" \
-            else None
-        self.max_leaf = 1.0
+        self.capacity = capacity
+        self.sum = SumTree(capacity)
+        self.min = MinTree(capacity) if beta is not None and weight_norm == "buffer" else None
+        self.max_leaf, self.size = 1.0, 0
 
     def _set(self, idx: np.ndarray, leaves: np.ndarray) -> None:
         self.sum.set(idx, leaves)
         if self.min is not None:
             self.min.set(idx, leaves)
 
-    def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
-        slot = self.storage.ptr
-        self.storage.add(obs, action, reward, next_obs, terminated)
+    def on_add(self, slot: int) -> None:
         self._set(np.array([slot]), np.array([self.max_leaf]))
+        self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
-        idx = self.sum.sample(n, len(self.storage), rng)
-        batch = self.storage.gather_slots(idx)
-        if self.beta is not None:
-            leaf = self.sum.leaves(idx)
-            # w_i / max_k w_k with w = (N P)^-beta: the largest weight sits at the smallest leaf.
-            lo = self.min.root if self.min is not None else leaf.min()
-            batch = batch._replace(weight=((leaf / lo) ** -self.beta(progress)).astype(np.float32))
-        return Sample(batch, idx, np.zeros(n, bool))
+    def sample(self, storage: Storage, n: int, rng: np.random.Generator, progress: float,
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        idx = self.sum.sample(n, len(storage), rng)
+        if self.beta is None:
+            return idx, None
+        leaf = self.sum.leaves(idx)
+        # w_i / max_k w_k with w = (N P)^-beta: the largest weight sits at the smallest leaf.
+        lo = self.min.root if self.min is not None else leaf.min()
+        return idx, ((leaf / lo) ** -self.beta(progress)).astype(np.float32)
 
-    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
+    def update(self, slots: np.ndarray, td_abs: np.ndarray) -> None:
         leaves = self.priority(np.asarray(td_abs, np.float64))
-        self._set(index, leaves)
+        self._set(slots, leaves)
         self.max_leaf = max(self.max_leaf, float(leaves.max()))
 
     def state(self) -> dict:
-        n = len(self.storage)
-        return {"storage": self.storage.state(), "leaves": self.sum.leaves(np.arange(n)),
-                "max_leaf": self.max_leaf}
+        return {"leaves": self.sum.leaves(np.arange(self.size)), "max_leaf": self.max_leaf}
 
     def restore(self, s: dict) -> None:
-        self.storage.restore(s["storage"])
         self._set(np.arange(len(s["leaves"])), s["leaves"])
-        self.max_leaf = float(s["max_leaf"])
+        self.max_leaf, self.size = float(s["max_leaf"]), len(s["leaves"])
+
+
+def PrioritizedReplay(storage: Storage, priority: Callable[[np.ndarray], np.ndarray],
+                      beta: Callable[[float], float] | None = None,
+                      weight_norm: str = "buffer") -> SingleReplay:
+    """PER or LAP: one ring buffer with a PrioritySampler."""
+    return SingleReplay(storage, PrioritySampler(storage.capacity, priority, beta, weight_norm))
 
 
 # Small callable classes rather than closures: a replay must pickle (SB3's save_replay_buffer).

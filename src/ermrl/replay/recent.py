@@ -13,7 +13,7 @@ import numpy as np
 
 from ermrl.config import EREConfig
 from ermrl.replay.dual import LoopHooks, SingleReplay
-from ermrl.replay.samplers import uniform
+from ermrl.replay.samplers import RankSampler
 from ermrl.replay.storage import Storage
 from ermrl.types import Batch, Sample
 
@@ -24,21 +24,20 @@ def ere_window(n: int, eta: float, k: int, k_total: int, c_min: int, max_ep_len:
     return min(n, max(math.floor(n * eta ** (k * max_ep_len / k_total)), c_min))
 
 
-class EREReplay(SingleReplay):
-    """Uniform over the c_k newest transitions; c_k shrinks within a phase of K updates.
+class RecentSampler(RankSampler):
+    """ERE: uniform over the c_k newest transitions; c_k shrinks within a phase of K updates.
 
     Episodic mode (the paper): the loop calls `start_phase(K)` when an episode ends and then
     runs its K updates. Per-step mode: phases of max_ep_len updates, k = (update mod L) + 1."""
 
-    def __init__(self, storage: Storage, cfg: EREConfig) -> None:
-        super().__init__(storage, uniform)
+    def __init__(self, cfg: EREConfig) -> None:
         self.cfg = cfg
         self.k, self.k_total, self.updates = 0, cfg.max_ep_len, 0
 
     def start_phase(self, k_total: int) -> None:
         self.k, self.k_total = 0, max(k_total, 1)
 
-    def window(self, progress: float) -> int:
+    def window(self, n: int, progress: float) -> int:
         c = self.cfg
         if c.mode == "per_step":
             k, k_total = self.updates % c.max_ep_len + 1, c.max_ep_len
@@ -46,20 +45,24 @@ class EREReplay(SingleReplay):
             self.k += 1
             k, k_total = self.k, self.k_total
         eta = c.eta0 + (c.eta_end - c.eta0) * progress
-        return ere_window(len(self.storage), eta, k, k_total, c.c_min, c.max_ep_len)
+        return ere_window(n, eta, k, k_total, c.c_min, c.max_ep_len)
 
-    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
-        slots = self.storage.slots(rng.integers(0, self.window(progress), size=n))
+    def sample(self, storage: Storage, n: int, rng: np.random.Generator, progress: float,
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        slots = storage.slots(rng.integers(0, self.window(len(storage), progress), size=n))
         self.updates += 1
-        return Sample(self.storage.gather_slots(slots), slots, np.zeros(n, bool))
+        return slots, None
 
     def state(self) -> dict:
-        return {"storage": self.storage.state(), "k": self.k, "k_total": self.k_total,
-                "updates": self.updates}
+        return {"k": self.k, "k_total": self.k_total, "updates": self.updates}
 
     def restore(self, s: dict) -> None:
-        self.storage.restore(s["storage"])
         self.k, self.k_total, self.updates = int(s["k"]), int(s["k_total"]), int(s["updates"])
+
+
+def EREReplay(storage: Storage, cfg: EREConfig) -> SingleReplay:
+    """ERE: one ring buffer with a RecentSampler."""
+    return SingleReplay(storage, RecentSampler(cfg))
 
 
 class CombinedReplay(LoopHooks):

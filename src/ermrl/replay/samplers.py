@@ -1,15 +1,23 @@
-"""Samplers: (stored size n, batch size b, rng) -> recency ranks in [0, n), 0 = newest.
+"""Samplers: which stored transitions a minibatch takes.
 
-Each is a pure function over ranks, so wrap-around never reaches it (spec section 9).
+The rank functions, (stored size n, batch size b, rng) -> recency ranks in [0, n), 0 = newest,
+are pure, so wrap-around never reaches them (spec section 9). A `Sampler` is the object a
+`SingleReplay` asks: it may keep state of its own (PER's sum trees, ERE's phase) and hears of
+every add, every priority update and every ERE phase; `RankSampler` wraps a rank function and
+keeps none.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-Sampler = Callable[[int, int, np.random.Generator], np.ndarray]
+if TYPE_CHECKING:
+    from ermrl.replay.storage import Storage
+
+RankFn = Callable[[int, int, np.random.Generator], np.ndarray]
 
 
 def uniform(n: int, b: int, rng: np.random.Generator) -> np.ndarray:
@@ -27,4 +35,49 @@ def linear(n: int, b: int, rng: np.random.Generator) -> np.ndarray:
     return rng.integers(0, n, size=(2, b)).min(axis=0)
 
 
-SAMPLERS: dict[str, Sampler] = {"uniform": uniform, "linear": linear}
+SAMPLERS: dict[str, RankFn] = {"uniform": uniform, "linear": linear}
+
+
+class Sampler(Protocol):
+    """What a SingleReplay needs of its sampler."""
+
+    prioritised: bool
+
+    def sample(self, storage: Storage, n: int, rng: np.random.Generator, progress: float,
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        """(ring slots, importance weights or None) of n rows."""
+        ...
+
+    def on_add(self, slot: int) -> None: ...
+    def update(self, slots: np.ndarray, td_abs: np.ndarray) -> None: ...
+    def start_phase(self, k_total: int) -> None: ...
+    def state(self) -> dict: ...
+    def restore(self, s: dict) -> None: ...
+
+
+class RankSampler:
+    """A rank function as a Sampler: no state, no weights; the base of the stateful ones."""
+
+    prioritised = False
+
+    def __init__(self, ranks: RankFn = uniform) -> None:
+        self.ranks = ranks
+
+    def sample(self, storage: Storage, n: int, rng: np.random.Generator, progress: float,
+               ) -> tuple[np.ndarray, np.ndarray | None]:
+        return storage.slots(self.ranks(len(storage), n, rng)), None
+
+    def on_add(self, slot: int) -> None:
+        pass
+
+    def update(self, slots: np.ndarray, td_abs: np.ndarray) -> None:
+        pass
+
+    def start_phase(self, k_total: int) -> None:
+        pass
+
+    def state(self) -> dict:
+        return {}
+
+    def restore(self, s: dict) -> None:
+        pass

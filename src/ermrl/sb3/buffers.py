@@ -215,7 +215,7 @@ class PrioritizedReplayBuffer(ErmrlReplayBuffer):
     def start_learning(self, learning_starts: int, total_timesteps: int) -> None:
         """beta0 at the first update, beta_end at the last, as in ermrl's loop."""
         p = self.per
-        self.replay.beta = annealed_beta(p.beta0, p.beta_end, learning_starts / total_timesteps)
+        self.replay.sampler.beta = annealed_beta(p.beta0, p.beta_end, learning_starts / total_timesteps)
 
 
 class LAPReplayBuffer(ErmrlReplayBuffer):
