@@ -2,7 +2,8 @@
 
 HalfCheetah-v5, the paper's hyperparameters, uniform replay, one thread, after a warm-up. The
 update (Agent.train_step, which also computes the next behaviour) is waited for so that its time
-is not billed to the next phase; the phases are the loop's own calls (loop.Run), in its order.
+is not billed to the next phase. The phases are the loop's own methods (Run.behaviour, explore,
+transition, store, advance, draw, learn), called in the loop's order, so nothing is copied.
 
     python benchmarks/step_profile.py [--algos td3 sac ddpg] [--steps 1500] [--replay erm]
 
@@ -30,7 +31,6 @@ PHASES = ("behaviour", "explore", "env", "add", "sample", "update")
 
 def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict[str, float]]:
     import jax
-    import numpy as np
 
     with tempfile.TemporaryDirectory() as tmp:
         r = make_run(algo, replay, Path(tmp) / algo, 1000)
@@ -43,26 +43,21 @@ def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict
         jax.block_until_ready(r.state)
         secs, clock = dict.fromkeys(PHASES, 0.0), time.perf_counter
         start = clock()
-        for t in range(1300, 1300 + steps):
+        for t in range(1300, 1300 + steps):  # Run.env_step and Run.update, phase by phase
             a = clock()
-            beh = r.next_behaviour  # the previous update computed it (Agent.train_step)
-            r.next_behaviour = None
-            if beh is None:
-                beh = r.agent.behaviour(r.state, np.asarray(r.obs, np.float32))
-            loc, scale = (np.asarray(x) for x in beh)
+            loc, scale = r.behaviour()
             b = clock()
-            action, key = r.explorer(r.obs, loc, scale, r.rng, t / r.cfg.total_steps)
+            action, key = r.explore(t, loc, scale)
             c = clock()
-            nxt, reward, terminated, truncated, _ = r.env.step(action.astype(np.float32))
+            nxt, reward, terminated, truncated = r.transition(action)
             d = clock()
-            r.replay.add(r.obs, action, float(reward), nxt, bool(terminated), key=key)
+            r.store(action, reward, nxt, terminated, key)
             e = clock()
-            r.obs = r.env.reset()[0] if terminated or truncated else nxt
+            r.advance(reward, nxt, terminated or truncated)
             f = clock()
-            sample = r.replay.sample(r.cfg.batch_size, r.rng, t / r.cfg.total_steps)
+            sample = r.draw(t)
             g = clock()
-            r.state, _, r.next_behaviour = r.agent.train_step(r.state, sample.batch,
-                                                              np.asarray(r.obs, np.float32))
+            r.learn(t, sample)
             jax.block_until_ready(r.next_behaviour)
             h = clock()
             for k, dt in zip(PHASES, (b - a, c - b, d - c, e - d, g - f, h - g)):

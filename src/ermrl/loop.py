@@ -32,7 +32,7 @@ from ermrl.logwindow import LogWindow
 from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
 from ermrl.replay import make_replay
-from ermrl.types import Explorer, Replay
+from ermrl.types import Explorer, Replay, Sample
 
 
 def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
@@ -135,18 +135,19 @@ class Run:
 
             self.explorer.observe_evaluation(episodes, value, q)
 
-    # -- one environment step and one update -----------------------------------------------------
-    def act(self, t: int) -> tuple[np.ndarray, bool]:
-        if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (spec A12)
-            return self.rng.uniform(-1.0, 1.0, self.act_dim), False
-        # The latest update computed the behaviour for this observation under its new parameters
-        # (Agent.train_step). A float32 numpy array goes to the jitted call as is (jnp.asarray
-        # would first run a dtype conversion as its own dispatched op), and np.asarray reads each
-        # result in ~1 us where jax.device_get takes ~25 (docs/performance.md).
+    # -- one environment step and one update, as the phases step_profile.py times --------------
+    def behaviour(self) -> tuple[np.ndarray, np.ndarray]:
+        """(loc, scale) for the current observation. The latest update computed it under its new
+        parameters (Agent.train_step). A float32 numpy array goes to the jitted call as is
+        (jnp.asarray would first run a dtype conversion as its own dispatched op), and np.asarray
+        reads each result in ~1 us where jax.device_get takes ~25 (docs/performance.md)."""
         behaviour, self.next_behaviour = self.next_behaviour, None
         if behaviour is None:  # no update since the last action (warm-up ended, update_every)
             behaviour = self.agent.behaviour(self.state, np.asarray(self.obs, np.float32))
         loc, scale = (np.asarray(x) for x in behaviour)
+        return loc, scale
+
+    def explore(self, t: int, loc: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, bool]:
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
@@ -154,20 +155,36 @@ class Run:
             self.window.sims.append(self.explorer.last_sim)
         return action, key
 
-    def env_step(self, t: int) -> None:
-        action, key = self.act(t)
+    def act(self, t: int) -> tuple[np.ndarray, bool]:
+        if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (spec A12)
+            return self.rng.uniform(-1.0, 1.0, self.act_dim), False
+        return self.explore(t, *self.behaviour())
+
+    def transition(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
         next_obs, reward, terminated, truncated, _ = self.env.step(action.astype(np.float32))
+        return next_obs, float(reward), bool(terminated), bool(truncated)
+
+    def store(self, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool,
+              key: bool) -> None:
         # Truncation stores the real final observation and terminated = 0, so it bootstraps.
-        self.replay.add(self.obs, action, float(reward), next_obs, bool(terminated), key=key)
+        self.replay.add(self.obs, action, reward, next_obs, terminated, key=key)
         self.window.key_gen += int(key)
-        self.ep_return += float(reward)
+
+    def advance(self, reward: float, next_obs: np.ndarray, episode_end: bool) -> None:
+        self.ep_return += reward
         self.obs = next_obs
-        self.at_boundary = bool(terminated or truncated)
-        if self.at_boundary:
+        self.at_boundary = episode_end
+        if episode_end:
             self.window.returns.append(self.ep_return)
             self.episodes, self.ep_return = self.episodes + 1, 0.0
             self.env_rng = checkpoint.rng_state(self.env.unwrapped.np_random)
             self.obs, _ = self.env.reset()
+
+    def env_step(self, t: int) -> None:
+        action, key = self.act(t)
+        next_obs, reward, terminated, truncated = self.transition(action)
+        self.store(action, reward, next_obs, terminated, key)
+        self.advance(reward, next_obs, terminated or truncated)
 
     def step(self, t: int) -> None:
         """One environment step and the updates it is owed."""
@@ -183,8 +200,10 @@ class Run:
             self.update_episode(t, self.pending_updates)
             self.pending_updates = 0
 
-    def update(self, t: int) -> None:
-        sample = self.replay.sample(self.cfg.batch_size, self.rng, t / self.cfg.total_steps)
+    def draw(self, t: int) -> Sample:
+        return self.replay.sample(self.cfg.batch_size, self.rng, t / self.cfg.total_steps)
+
+    def learn(self, t: int, sample: Sample) -> None:
         # train_step donates the old state's buffers to the new one: nothing may keep the old.
         self.state, metrics, self.next_behaviour = self.agent.train_step(
             self.state, sample.batch, np.asarray(self.obs, np.float32))
@@ -194,6 +213,9 @@ class Run:
         self.window.metrics.append(metrics)
         self.window.update_steps.append(t)
         self.window.key_batch.append(float(sample.from_key.mean()))
+
+    def update(self, t: int) -> None:
+        self.learn(t, self.draw(t))
 
     def update_episode(self, t: int, n: int) -> None:
         """ERE's paper mode: the n updates of the episode that just ended, as one phase."""
