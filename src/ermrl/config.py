@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 # The one list of algorithm names: the CLI (through Algo), grids, the report and plots read it, and
 # algos.REGISTRY must hold a learner of each (a test checks).
@@ -319,12 +319,11 @@ def to_dict(cfg: RunConfig) -> dict[str, Any]:
 def from_dict(d: dict[str, Any]) -> RunConfig:
     """Inverse of `to_dict` (config.json -> RunConfig); unknown keys are an error."""
     d = dict(d)
-    nested = {"td3": TD3Config, "sac": SACConfig, "erm": ERMConfig, "an2n": AN2NConfig,
-              "per": PERConfig, "lap": LAPConfig, "ere": EREConfig, "cer": CERConfig}
-    kw: dict[str, Any] = {k: cls(**d.pop(k, {})) for k, cls in nested.items()}
+    hints = get_type_hints(RunConfig)  # read off the fields, so a new group needs no entry here
+    kw: dict[str, Any] = {k: t(**d.pop(k, {})) for k, t in hints.items() if is_dataclass(t)}
     if d.get("out") is not None:
         d["out"] = Path(d["out"])
-    for k in ("hidden_sizes", "record_states"):
-        if k in d:
+    for k in d:
+        if get_origin(hints.get(k)) is tuple:
             d[k] = tuple(d[k])
     return RunConfig(**d, **kw)
