@@ -19,7 +19,7 @@ Where these deviate from SB3's classes:
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -35,13 +35,21 @@ from ermrl.sb3.buffers import ERMReplayBuffer, ErmrlReplayBuffer, PrioritizedRep
 
 
 class _Ermrl:
-    """What every ermrl.sb3 algorithm does for ermrl's buffers: names itself to them, tells them
-    t/T before each update and the schedule when learn() begins."""
+    """What every ermrl.sb3 algorithm does for ermrl's buffers: picks its default one, names
+    itself to them (with what it serves), tells them t/T before each update and the schedule
+    when learn() begins."""
+
+    default_buffer: type[ErmrlReplayBuffer]
+    serves: ClassVar[dict[str, Any]] = {}  # more constructor arguments for ermrl's buffers
+
+    def __init__(self, policy: Any, env: Any, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("replay_buffer_class", self.default_buffer)
+        super().__init__(policy, env, *args, **kwargs)
 
     def _setup_model(self) -> None:
         cls = self.replay_buffer_class
         if cls is not None and issubclass(cls, ErmrlReplayBuffer):
-            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs,
+            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, **self.serves,
                                          "algorithm": type(self).__name__}
         super()._setup_model()
 
@@ -61,6 +69,7 @@ class _AN2N(_Ermrl):
     """AN2N exploration and ERM's key flags, over any SB3 off-policy actor-critic."""
 
     stochastic = False  # SAC: scale the behaviour spread; TD3/DDPG: noise on noise
+    default_buffer = ERMReplayBuffer
 
     def __init__(self, policy: Any, env: Any, *args: Any, an2n: AN2NConfig | dict | None = None,
                  eval_env: gym.Env | str | None = None, eval_every: int = 4000,
@@ -77,7 +86,6 @@ class _AN2N(_Ermrl):
         self._an2n_env: gym.Env | None = None
         self._an2n_rounds, self._keys_made, self._steps_made = 0, 0, 0
         self._keys = np.zeros(1, bool)
-        kwargs.setdefault("replay_buffer_class", ERMReplayBuffer)
         super().__init__(policy, env, *args, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
@@ -210,10 +218,11 @@ def prioritised_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], targe
 
 
 class _Prioritised(_Ermrl):
+    default_buffer = PrioritizedReplayBuffer
+    # it applies the weights and sends back the TD errors
+    serves: ClassVar[dict[str, Any]] = {"priorities": True}
+
     def _setup_model(self) -> None:
-        cls = self.replay_buffer_class
-        if cls is not None and issubclass(cls, ErmrlReplayBuffer):
-            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "priorities": True}
         super()._setup_model()
         if not hasattr(self.replay_buffer, "critic_loss"):
             raise ValueError(f"{type(self).__name__} needs a prioritised buffer: "
@@ -263,25 +272,13 @@ class _PrioritisedTD3(_Prioritised):
 class PERTD3(_PrioritisedTD3, TD3):
     """TD3 with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
 
-    def __init__(self, policy: Any, env: Any, *args: Any, **kwargs: Any) -> None:
-        kwargs.setdefault("replay_buffer_class", PrioritizedReplayBuffer)
-        super().__init__(policy, env, *args, **kwargs)
-
 
 class PERDDPG(_PrioritisedTD3, DDPG):
     """DDPG with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
 
-    def __init__(self, policy: Any, env: Any, *args: Any, **kwargs: Any) -> None:
-        kwargs.setdefault("replay_buffer_class", PrioritizedReplayBuffer)
-        super().__init__(policy, env, *args, **kwargs)
-
 
 class PERSAC(_Prioritised, SAC):
     """SAC with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
-
-    def __init__(self, policy: Any, env: Any, *args: Any, **kwargs: Any) -> None:
-        kwargs.setdefault("replay_buffer_class", PrioritizedReplayBuffer)
-        super().__init__(policy, env, *args, **kwargs)
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SB3's SAC.train with `prioritised_critic_loss` (halved, as SB3 halves its MSE)."""
