@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import logging
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +33,6 @@ from ermrl.logwindow import LogWindow
 
 FORMAT = 1
 FILENAME = results.CHECKPOINT
-log = logging.getLogger("ermrl")
 
 
 class CheckpointError(RunDirError):
@@ -142,46 +140,63 @@ def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     return arrays, meta
 
 
-# -- a Run <-> its checkpoint --------------------------------------------------------------------
-def save(run: Any, t: int) -> None:
-    """Everything loop.py's Run needs to continue at step t exactly as if never stopped."""
-    tree = {"replay": run.replay.state(), "explorer": run.explorer.state(),
-            "obs": np.asarray(run.obs)}
-    arrays, components = split(tree)
-    arrays.update(pytree_arrays(run.state, "agent"))
-    window, window_arrays = run.window.state()
+# -- the state a run continues from ------------------------------------------------------------
+@dataclasses.dataclass
+class Snapshot:
+    """Everything a run needs to continue at `step` exactly as if never stopped: what the loop
+    hands to `save` and gets back from `load`. The loop builds it (Run.snapshot) and puts it
+    back (Run.resume_from); this module never reads or writes the loop itself."""
+
+    step: int
+    agent: Any
+    """The learner's state (a JAX pytree): networks, targets, optimisers, temperature, key."""
+    replay: dict
+    """Replay.state(): storage and sampler state (nested dicts of arrays and JSON)."""
+    explorer: dict
+    """Explorer.state(): AN2N's dilemma memory and gate window."""
+    obs: np.ndarray
+    """The observation the next step acts on (the one the episode began with)."""
+    rng: dict
+    """The run's numpy RNG state (noise, warm-up actions, sampling)."""
+    env_rng: dict | None
+    """The training env's RNG state just before the reset that began the current episode."""
+    eval_env_rng: dict
+    episodes: int
+    last_eval: float
+    to_record: list[int]
+    """The --record-states steps still to come."""
+    window: LogWindow
+    """The train.csv row being gathered."""
+    logs: dict[str, int]
+    """Byte offsets of eval.csv and train.csv: a resumed run truncates them there."""
+
+
+def save(run_dir: Path, cfg: RunConfig, dims: tuple[int, int], snap: Snapshot) -> None:
+    arrays, components = split({"replay": snap.replay, "explorer": snap.explorer,
+                                "obs": np.asarray(snap.obs)})
+    arrays.update(pytree_arrays(snap.agent, "agent"))
+    window, window_arrays = snap.window.state()
     arrays.update(window_arrays)
     meta = {
-        "step": t, "config": to_dict(run.cfg), "dims": [int(run.obs.shape[0]), run.act_dim],
-        "components": components, "rng": rng_state(run.rng), "env_rng": run.env_rng,
-        "eval_env_rng": rng_state(run.eval_env.unwrapped.np_random),
-        "episodes": run.episodes, "last_eval": run.last_eval, "to_record": run.to_record,
-        "logs": {"eval": run.eval_log.tell(), "train": run.train_log.tell()},
+        "step": snap.step, "config": to_dict(cfg), "dims": [int(d) for d in dims],
+        "components": components, "rng": snap.rng, "env_rng": snap.env_rng,
+        "eval_env_rng": snap.eval_env_rng, "episodes": snap.episodes,
+        "last_eval": snap.last_eval, "to_record": snap.to_record, "logs": snap.logs,
         "window": window,
     }
-    write(run.run_dir, arrays, meta)
+    write(run_dir, arrays, meta)
 
 
-def restore(run: Any, arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> dict[str, int]:
-    """Put a freshly built Run into the checkpoint's state; returns the logs' byte offsets."""
-    run.state = restore_pytree(run.state, arrays, "agent")
+def load(arrays: dict[str, np.ndarray], meta: dict[str, Any], agent_template: Any) -> Snapshot:
+    """The Snapshot a checkpoint's (tensors, meta) hold; the agent's leaves are checked against
+    a freshly initialised state of the same learner."""
     comp = join(meta["components"], arrays)
-    run.replay.restore(comp["replay"])
-    run.explorer.restore(comp["explorer"])
-    run.rng = make_rng(meta["rng"])
-    run.env_rng = meta["env_rng"]
-    if run.env_rng is not None:  # replay the reset that began the current episode
-        run.env.unwrapped.np_random = make_rng(run.env_rng)
-        run.obs, _ = run.env.reset()
-    if not np.array_equal(np.asarray(run.obs), comp["obs"]):
-        log.warning("the env did not reproduce its state from its RNG: the resumed run goes on "
-                    "correctly but will not match an uninterrupted one digit for digit")
-    run.eval_env.unwrapped.np_random = make_rng(meta["eval_env_rng"])
-    run.episodes, run.last_eval = meta["episodes"], meta["last_eval"]
-    run.to_record = meta["to_record"]
-    run.window = LogWindow.restore(meta["window"], arrays)
-    run.t, run.at_boundary = meta["step"], True
-    return meta["logs"]
+    return Snapshot(
+        step=meta["step"], agent=restore_pytree(agent_template, arrays, "agent"),
+        replay=comp["replay"], explorer=comp["explorer"], obs=comp["obs"], rng=meta["rng"],
+        env_rng=meta["env_rng"], eval_env_rng=meta["eval_env_rng"], episodes=meta["episodes"],
+        last_eval=meta["last_eval"], to_record=meta["to_record"],
+        window=LogWindow.restore(meta["window"], arrays), logs=meta["logs"])
 
 
 def saved_step(run_dir: Path) -> str:
@@ -192,6 +207,14 @@ def saved_step(run_dir: Path) -> str:
             return str(json.loads((f.metadata() or {})["ermrl"])["meta"]["step"])
     except Exception:
         return "?"
+
+
+def what_next(run_dir: Path, fix: str) -> str:
+    """What a user does after a run failed, given whether a checkpoint is there to resume."""
+    if (Path(run_dir) / FILENAME).is_file():
+        return (f"the last good checkpoint (step {saved_step(run_dir)}) is kept: {fix}, then "
+                f"'ermrl resume {run_dir}'")
+    return f"no checkpoint was written yet: {fix} and train again with --overwrite"
 
 
 def config_of(run_dir: Path) -> RunConfig:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import io
+import logging
 import os
 import signal
 import threading
@@ -22,7 +22,6 @@ from threadpoolctl import threadpool_limits
 
 from ermrl import checkpoint, results
 from ermrl.algos import make_agent
-from ermrl.atomic import write_bytes_atomic
 from ermrl.config import RunConfig, to_dict, validate
 from ermrl.envs import action_bounds, env_dims, make_env
 from ermrl.errors import ConfigError, NonFiniteError, Stopped, WriteError
@@ -33,6 +32,8 @@ from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
 from ermrl.replay import make_replay
 from ermrl.types import Explorer, Replay, Sample
+
+log = logging.getLogger("ermrl")
 
 
 def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
@@ -91,12 +92,12 @@ class Run:
         self.next_behaviour: Any = None  # behaviour(state, obs), when the latest update made it
         self.pending_updates = 0  # ERE episodic: updates owed by the current episode (0 at a
         # checkpoint, which is always taken at an episode boundary, after the phase)
-        offsets: dict[str, int | None] = {"eval": None, "train": None}
+        offsets: dict[str, int] | dict[str, None] = {"eval": None, "train": None}
         if saved is None:
             results.write_config(self.run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim,
                                  self.act_dim)
         else:
-            offsets = checkpoint.restore(self, *saved)
+            offsets = self.resume_from(checkpoint.load(*saved, self.state))
         self.eval_log = results.CsvLog(self.run_dir / results.EVAL,
                                        results.eval_columns(cfg.eval_episodes), offsets["eval"])
         self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns(),
@@ -125,7 +126,7 @@ class Run:
             self.to_record = [s for s in self.to_record if s > t]
             states = np.concatenate([ep.states for ep in episodes])
             q = np.asarray(agent.q(state, states, agent.act(state, states)))
-            record_states(self.run_dir, t, states, q, episodes)
+            results.record_states(self.run_dir, t, states, q, episodes)
         if observe:
             def value(s: np.ndarray) -> np.ndarray:
                 return np.asarray(agent.q(state, s, agent.act(state, s)))
@@ -236,12 +237,7 @@ class Run:
 
     # -- guards and checkpoints ------------------------------------------------------------------
     def fail(self, what: str) -> None:
-        if (self.run_dir / checkpoint.FILENAME).is_file():
-            then = (f"the last good checkpoint (step {checkpoint.saved_step(self.run_dir)}) is "
-                    f"kept: fix the cause, then 'ermrl resume {self.run_dir}'")
-        else:
-            then = "no checkpoint was written yet: fix the cause and train again with --overwrite"
-        raise NonFiniteError(f"{what}; {then}")
+        raise NonFiniteError(f"{what}; {checkpoint.what_next(self.run_dir, 'fix the cause')}")
 
     def check_finite(self) -> dict[str, np.ndarray]:
         """Losses of the current window (naming the first bad step) and every parameter; returns
@@ -260,9 +256,37 @@ class Run:
             self.fail(f"non-finite parameter {name} at step {self.t}")
         return stacked
 
+    def snapshot(self, t: int) -> checkpoint.Snapshot:
+        return checkpoint.Snapshot(
+            step=t, agent=self.state, replay=self.replay.state(), explorer=self.explorer.state(),
+            obs=np.asarray(self.obs), rng=checkpoint.rng_state(self.rng), env_rng=self.env_rng,
+            eval_env_rng=checkpoint.rng_state(self.eval_env.unwrapped.np_random),
+            episodes=self.episodes, last_eval=self.last_eval, to_record=self.to_record,
+            window=self.window, logs={"eval": self.eval_log.tell(), "train": self.train_log.tell()})
+
+    def resume_from(self, snap: checkpoint.Snapshot) -> dict[str, int]:
+        """Put this freshly built run into a checkpoint's state; returns the logs' offsets."""
+        self.state = snap.agent
+        self.replay.restore(snap.replay)
+        self.explorer.restore(snap.explorer)
+        self.rng = checkpoint.make_rng(snap.rng)
+        self.env_rng = snap.env_rng
+        if self.env_rng is not None:  # replay the reset that began the current episode
+            self.env.unwrapped.np_random = checkpoint.make_rng(self.env_rng)
+            self.obs, _ = self.env.reset()
+        if not np.array_equal(np.asarray(self.obs), snap.obs):
+            log.warning("the env did not reproduce its state from its RNG: the resumed run goes "
+                        "on correctly but will not match an uninterrupted one digit for digit")
+        self.eval_env.unwrapped.np_random = checkpoint.make_rng(snap.eval_env_rng)
+        self.episodes, self.last_eval, self.to_record = snap.episodes, snap.last_eval, snap.to_record
+        self.window = snap.window
+        self.t, self.at_boundary = snap.step, True  # checkpoints are taken at episode boundaries
+        return snap.logs
+
     def checkpoint(self, t: int) -> None:
         self.check_finite()  # a checkpoint is always a good one
-        checkpoint.save(self, t)
+        checkpoint.save(self.run_dir, self.cfg, (int(self.obs.shape[0]), self.act_dim),
+                        self.snapshot(t))
         every = self.cfg.checkpoint_every
         self.next_checkpoint = (t // every + 1) * every if every else None
 
@@ -284,16 +308,6 @@ class Run:
         if self.tb is not None:
             self.tb.close()
         self.lock.release()
-
-
-def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
-                  episodes: list) -> None:
-    """states/step_<t>.npz: the evaluation states, Q(s, pi(s)) and each state's episode index."""
-    ep_index = np.concatenate([np.full(len(ep.rewards), i) for i, ep in enumerate(episodes)])
-    buf = io.BytesIO()
-    np.savez(buf, step=np.int64(t), states=states, q=q.astype(np.float32), episode=ep_index)
-    (run_dir / results.STATES).mkdir(exist_ok=True)
-    write_bytes_atomic(run_dir / results.STATES / f"step_{t}.npz", buf.getvalue())
 
 
 @jax.jit
@@ -373,15 +387,8 @@ def _run(r: Run) -> Path:
     except OSError as e:
         with contextlib.suppress(OSError):  # closing may fail the same way
             r.close()
-        raise WriteError.of(e, _after_write_error(r)) from None
+        raise WriteError.of(e, checkpoint.what_next(r.run_dir, "free space")) from None
     except BaseException:
         r.close()
         raise
     return r.run_dir
-
-
-def _after_write_error(r: Run) -> str:
-    if (r.run_dir / checkpoint.FILENAME).is_file():
-        return (f"the last good checkpoint (step {checkpoint.saved_step(r.run_dir)}) is kept: "
-                f"free space, then 'ermrl resume {r.run_dir}'")
-    return "no checkpoint was written yet: free space, then train again with --overwrite"

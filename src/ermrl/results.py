@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import fcntl
+import io
 import json
 import os
 import shutil
@@ -21,6 +22,8 @@ import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from ermrl.atomic import write_bytes_atomic
 from ermrl.config import from_dict, to_dict
@@ -256,3 +259,13 @@ def read_config(run_dir: Path) -> dict[str, Any]:
     if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
         raise RunDirError(f"'{path}' holds no run config; the run cannot be read")
     return info
+
+
+def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
+                  episodes: list) -> None:
+    """states/step_<t>.npz: the evaluation states, Q(s, pi(s)) and each state's episode index."""
+    ep_index = np.concatenate([np.full(len(ep.rewards), i) for i, ep in enumerate(episodes)])
+    buf = io.BytesIO()
+    np.savez(buf, step=np.int64(t), states=states, q=q.astype(np.float32), episode=ep_index)
+    (run_dir / STATES).mkdir(exist_ok=True)
+    write_bytes_atomic(run_dir / STATES / f"step_{t}.npz", buf.getvalue())
