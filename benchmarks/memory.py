@@ -14,7 +14,7 @@ import sys
 
 import numpy as np
 
-from ermrl.replay import Storage
+from ermrl.replay import Storage, Transition
 
 OBS, ACT, EPISODE = 17, 6, 1000
 
@@ -34,7 +34,7 @@ def fill(n: int, key_fraction: float, seed: int = 0) -> tuple[Storage, Storage]:
         nxt = rng.standard_normal(OBS)
         if key_fraction > 0 and rng.random() < 0.2:  # key runs of ~5 steps
             in_key = rng.random() < key_fraction
-        (key if in_key else non).add(obs, action, 0.0, nxt, False)
+        (key if in_key else non).add(Transition(obs, action, 0.0, nxt, False))
         obs = nxt if (t + 1) % EPISODE else rng.standard_normal(OBS)
     return key, non
 

@@ -8,7 +8,14 @@ import torch
 from gymnasium import spaces
 
 from ermrl.config import ERMConfig, PERConfig
-from ermrl.replay import DualReplay, PrioritizedReplay, Storage, annealed_beta, per_priority
+from ermrl.replay import (
+    DualReplay,
+    PrioritizedReplay,
+    Storage,
+    Transition,
+    annealed_beta,
+    per_priority,
+)
 from ermrl.replay.samplers import linear
 from ermrl.sb3 import (
     ERMDDPG,
@@ -57,7 +64,7 @@ def test_erm_buffer_draws_the_rows_dual_replay_draws():
         else:  # an env wrapper's flag
             infos = [{"erm_key": key}]
         buf.add(o[None], o2[None], a[None], np.array([r]), np.array([False]), infos)
-        dual.add(o, a, r, o2, False, key=key)
+        dual.add(Transition(o, a, r, o2, False, key))
     rng = np.random.default_rng(7)
     for progress in (0.0, 0.002, 0.3, 0.9):
         buf.progress = progress
@@ -85,7 +92,7 @@ def test_per_weights_are_ermrls_for_the_same_priorities():
                             annealed_beta(per.beta0, per.beta_end, 0.1), per.weight_norm)
     for o, o2, a, r, _ in stream(200):
         buf.add(o[None], o2[None], a[None], np.array([r]), np.array([False]), [{}])
-        own.add(o, a, r, o2, False)
+        own.add(Transition(o, a, r, o2, False))
     rng, td_rng = np.random.default_rng(3), np.random.default_rng(1)
     for progress in (0.1, 0.55, 1.0):
         buf.progress = progress

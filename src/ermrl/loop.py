@@ -31,7 +31,7 @@ from ermrl.logwindow import LogWindow
 from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
 from ermrl.replay import make_replay
-from ermrl.types import Explorer, Replay, Sample
+from ermrl.types import Explorer, Replay, Sample, Transition
 
 log = logging.getLogger("ermrl")
 
@@ -168,7 +168,7 @@ class Run:
     def store(self, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool,
               key: bool) -> None:
         # Truncation stores the real final observation and terminated = 0, so it bootstraps.
-        self.replay.add(self.obs, action, reward, next_obs, terminated, key=key)
+        self.replay.add(Transition(self.obs, action, reward, next_obs, terminated, key))
         self.window.key_gen += int(key)
 
     def advance(self, reward: float, next_obs: np.ndarray, episode_end: bool) -> None:

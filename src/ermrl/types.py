@@ -8,6 +8,20 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 
+class Transition(NamedTuple):
+    """One environment step, as the loop hands it to a replay."""
+
+    obs: np.ndarray
+    action: np.ndarray
+    reward: float
+    next_obs: np.ndarray
+    """The real next observation, also when the episode was truncated there."""
+    terminated: bool
+    """True only for a true terminal: a time-limit truncation stores False, so it bootstraps."""
+    key: bool = False
+    """AN2N flagged the step key: ERM stores it in its key buffer; the other replays ignore it."""
+
+
 class Batch(NamedTuple):
     """A minibatch of transitions, float32, leading axis = batch.
 
@@ -41,8 +55,7 @@ class Replay(Protocol):
     train_columns: tuple[str, ...]
 
     def __len__(self) -> int: ...
-    def add(self, obs: Any, action: Any, reward: float, next_obs: Any, terminated: bool,
-            key: bool = False) -> None: ...
+    def add(self, tr: Transition) -> None: ...
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample: ...
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None: ...
     def start_phase(self, k_total: int) -> None: ...

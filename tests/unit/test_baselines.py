@@ -18,6 +18,7 @@ from ermrl.replay import (
     PrioritizedReplay,
     SingleReplay,
     Storage,
+    Transition,
     annealed_beta,
     ere_window,
     lap_priority,
@@ -33,7 +34,7 @@ def tagged(capacity, n):
     """A storage whose i-th added transition has reward i (so a row names its transition)."""
     s = Storage(capacity, 1, 1)
     for i in range(n):
-        s.add(np.full(1, i), np.zeros(1), float(i), np.full(1, i + 1), False)
+        s.add(Transition(np.full(1, i), np.zeros(1), float(i), np.full(1, i + 1), False))
     return s
 
 
@@ -111,7 +112,7 @@ def per(capacity=100, n=0, alpha=0.6, norm="buffer"):
 
 def add(replay, n):
     for i in range(n):
-        replay.add(np.full(1, i), np.zeros(1), float(i), np.full(1, i + 1), False)
+        replay.add(Transition(np.full(1, i), np.zeros(1), float(i), np.full(1, i + 1), False))
 
 
 def test_per_new_transition_gets_the_largest_priority_so_far():
@@ -290,7 +291,7 @@ def test_cer_puts_the_newest_transition_last_in_every_batch():
     rng = np.random.default_rng(16)
     rest = []
     for i in range(2000):
-        r.add(np.full(1, i), np.zeros(1), float(i), np.full(1, i + 1), False)
+        r.add(Transition(np.full(1, i), np.zeros(1), float(i), np.full(1, i + 1), False))
         if i >= 99:
             s = r.sample(32, rng, 0.5)
             assert len(s.batch.reward) == 32 and s.batch.reward[-1] == i

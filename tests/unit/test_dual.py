@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from ermrl.config import ERMConfig
-from ermrl.replay import DualReplay, Storage, key_count, key_fraction, linear, uniform
+from ermrl.replay import DualReplay, Storage, Transition, key_count, key_fraction, linear, uniform
 
 T = 1_000_000
 CFG = ERMConfig()
@@ -31,9 +31,9 @@ def test_schedule_values_and_crossover():
 def fill(n_key, n_non):
     key, non = Storage(1000, 1, 1), Storage(1000, 1, 1)
     for i in range(n_key):
-        key.add(np.zeros(1), np.zeros(1), 1.0 + i, np.zeros(1), False)  # key rewards > 0
+        key.add(Transition(np.zeros(1), np.zeros(1), 1.0 + i, np.zeros(1), False))  # key rewards > 0
     for i in range(n_non):
-        non.add(np.zeros(1), np.zeros(1), -1.0 - i, np.zeros(1), False)  # non-key rewards < 0
+        non.add(Transition(np.zeros(1), np.zeros(1), -1.0 - i, np.zeros(1), False))  # rewards < 0
     return DualReplay(key, non, linear, CFG)
 
 
@@ -91,7 +91,7 @@ def test_same_seed_same_batches():
 def test_uniform_within_buffer_option():
     key, non = Storage(100, 1, 1), Storage(100, 1, 1)
     for i in range(100):
-        non.add(np.zeros(1), np.zeros(1), float(i), np.zeros(1), False)
+        non.add(Transition(np.zeros(1), np.zeros(1), float(i), np.zeros(1), False))
     batch, _, _ = DualReplay(key, non, uniform, CFG).sample(100_000, np.random.default_rng(0), 0.5)
     counts = np.bincount(batch.reward.astype(int), minlength=100)
     assert counts.min() > 800 and counts.max() < 1200

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ermrl.replay import Storage, linear, uniform
+from ermrl.replay import Storage, Transition, linear, uniform
 
 M = 200_000
 
@@ -81,7 +81,7 @@ def test_mean_direction_and_newest_to_oldest_ratio():
 def test_ring_wrap_around_samples_follow_the_law():
     s = Storage(10, 1, 1)
     for i in range(25):
-        s.add(np.zeros(1), np.zeros(1), float(i), np.zeros(1), False)
+        s.add(Transition(np.zeros(1), np.zeros(1), float(i), np.zeros(1), False))
     rng = np.random.default_rng(7)
     tags = s.gather(linear(len(s), M, rng)).reward.astype(int)
     assert tags.min() >= 15 and tags.max() <= 24

@@ -1,13 +1,13 @@
 import numpy as np
 import pytest
 
-from ermrl.replay import Storage
+from ermrl.replay import Storage, Transition
 
 
 def filled(capacity: int, n: int) -> Storage:
     s = Storage(capacity, obs_dim=2, act_dim=1)
     for i in range(n):
-        s.add(np.full(2, i), np.full(1, i), float(i), np.full(2, i + 1), i % 7 == 0)
+        s.add(Transition(np.full(2, i), np.full(1, i), float(i), np.full(2, i + 1), i % 7 == 0))
     return s
 
 
@@ -81,7 +81,7 @@ def test_shared_observations_give_the_same_batches_as_storing_both(capacity):
         a, r, term = rng.standard_normal(2).astype(np.float32), float(rng.standard_normal()), \
             bool(rng.random() < 0.02)
         k = int(rng.random() < 0.3)  # which buffer
-        stores[k].add(obs, a, r, nxt, term)
+        stores[k].add(Transition(obs, a, r, nxt, term))
         refs[k].add(obs, a, np.float32(r), nxt, term)
         obs = rng.standard_normal(3).astype(np.float32) if term or rng.random() < 0.01 else nxt
         if t % 97 == 0:
@@ -93,8 +93,8 @@ def test_shared_observations_give_the_same_batches_as_storing_both(capacity):
         copy = Storage(capacity, 3, 2)
         copy.restore(s.state())
         check_same(copy, ref, rng)
-        copy.add(obs, np.zeros(2), 0.0, obs, False)  # and it goes on like the original
-        s.add(obs, np.zeros(2), 0.0, obs, False)
+        copy.add(Transition(obs, np.zeros(2), 0.0, obs, False))  # and it goes on like the original
+        s.add(Transition(obs, np.zeros(2), 0.0, obs, False))
         np.testing.assert_array_equal(copy.gather(np.arange(len(s))).next_obs,
                                       s.gather(np.arange(len(s))).next_obs)
 
@@ -106,7 +106,7 @@ def test_one_episode_stream_stores_each_observation_about_once():
     obs = rng.standard_normal(17)
     for t in range(250_000):  # 1000-step episodes, wrapping twice and a half
         nxt = rng.standard_normal(17)
-        s.add(obs, np.zeros(6), 0.0, nxt, False)
+        s.add(Transition(obs, np.zeros(6), 0.0, nxt, False))
         obs = nxt if (t + 1) % 1000 else rng.standard_normal(17)
     np.testing.assert_array_equal(s.gather(np.zeros(1, int)).next_obs[0], nxt.astype(np.float32))
     assert s.ends_hi - s.ends_lo == 100  # one end row per episode (the newest ends one too)

@@ -20,6 +20,7 @@ from ermrl.replay.prioritized import (
 from ermrl.replay.recent import CombinedReplay, EREReplay, RecentSampler, ere_window
 from ermrl.replay.samplers import SAMPLERS, RankFn, RankSampler, Sampler, linear, uniform
 from ermrl.replay.storage import Storage
+from ermrl.types import Transition
 
 Replay = SingleReplay | DualReplay | CombinedReplay
 
@@ -55,5 +56,5 @@ def make_replay(cfg: RunConfig, obs_dim: int, act_dim: int) -> Replay:
 
 __all__ = ["SAMPLERS", "CombinedReplay", "DualReplay", "EREReplay", "PrioritizedReplay",
            "PrioritySampler", "RankFn", "RankSampler", "RecentSampler", "Replay", "Sampler",
-           "SingleReplay", "Storage", "annealed_beta", "ere_window", "key_count", "key_fraction",
-           "lap_priority", "linear", "make_replay", "per_priority", "uniform"]
+           "SingleReplay", "Storage", "Transition", "annealed_beta", "ere_window", "key_count",
+           "key_fraction", "lap_priority", "linear", "make_replay", "per_priority", "uniform"]

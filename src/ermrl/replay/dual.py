@@ -14,7 +14,7 @@ import numpy as np
 from ermrl.config import ERMConfig
 from ermrl.replay.samplers import RankFn, RankSampler, Sampler
 from ermrl.replay.storage import Storage
-from ermrl.types import Batch, Sample
+from ermrl.types import Batch, Sample, Transition
 
 
 class LoopHooks:
@@ -42,9 +42,9 @@ class SingleReplay(LoopHooks):
     def __len__(self) -> int:
         return len(self.storage)
 
-    def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
+    def add(self, tr: Transition) -> None:
         slot = self.storage.ptr
-        self.storage.add(obs, action, reward, next_obs, terminated)
+        self.storage.add(tr)
         self.sampler.on_add(slot)
 
     def state(self) -> dict:
@@ -107,8 +107,8 @@ class DualReplay(LoopHooks):
     def __len__(self) -> int:
         return len(self.key) + len(self.non)
 
-    def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
-        (self.key if key else self.non).add(obs, action, reward, next_obs, terminated)
+    def add(self, tr: Transition) -> None:
+        (self.key if tr.key else self.non).add(tr)
 
     def state(self) -> dict:
         return {"key": self.key.state(), "non": self.non.state()}

@@ -15,7 +15,7 @@ from ermrl.config import EREConfig
 from ermrl.replay.dual import LoopHooks, SingleReplay
 from ermrl.replay.samplers import RankSampler
 from ermrl.replay.storage import Storage
-from ermrl.types import Batch, Sample
+from ermrl.types import Batch, Sample, Transition
 
 
 def ere_window(n: int, eta: float, k: int, k_total: int, c_min: int, max_ep_len: int) -> int:
@@ -75,8 +75,8 @@ class CombinedReplay(LoopHooks):
     def __len__(self) -> int:
         return len(self.base)
 
-    def add(self, obs, action, reward, next_obs, terminated, key: bool = False) -> None:  # type: ignore[no-untyped-def]
-        self.base.add(obs, action, reward, next_obs, terminated)
+    def add(self, tr: Transition) -> None:
+        self.base.add(tr)
 
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
         store = self.base.storage

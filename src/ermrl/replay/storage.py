@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ermrl.types import Batch
+from ermrl.types import Batch, Transition
 
 
 class Storage:
@@ -44,12 +44,9 @@ class Storage:
         return sum(a.nbytes for a in (self.obs, self.action, self.reward, self.terminated,
                                       self.end, self.ends))
 
-    def add(
-        self, obs: np.ndarray, action: np.ndarray, reward: float, next_obs: np.ndarray,
-        terminated: bool,
-    ) -> None:
+    def add(self, tr: Transition) -> None:
         i = self.ptr
-        obs = np.asarray(obs, np.float32)  # compared as stored: envs give float64
+        obs = np.asarray(tr.obs, np.float32)  # compared as stored: envs give float64
         if self.count:  # did the newest transition lead here? Then its end row is not needed.
             prev = (i - 1) % self.capacity
             if np.array_equal(self.ends[self.end[prev] % len(self.ends)], obs):
@@ -58,10 +55,10 @@ class Storage:
         if self.count >= self.capacity and self.end[i] >= 0:
             self.ends_lo = int(self.end[i]) + 1  # the oldest transition's end row goes with it
         self.obs[i] = obs
-        self.action[i] = action
-        self.reward[i] = reward
-        self.terminated[i] = terminated
-        self.end[i] = self._push_end(next_obs)
+        self.action[i] = tr.action
+        self.reward[i] = tr.reward
+        self.terminated[i] = tr.terminated
+        self.end[i] = self._push_end(tr.next_obs)
         self.ptr = (i + 1) % self.capacity
         self.count += 1
 
@@ -106,8 +103,8 @@ class Storage:
         order = (ptr - n + np.arange(n)) % self.capacity if n == self.capacity else np.arange(n)
         self.ptr, self.count = (ptr - n) % self.capacity, count - n
         for i in order:
-            self.add(s["obs"][i], s["action"][i], s["reward"][i], s["next_obs"][i],
-                     bool(s["terminated"][i]))
+            self.add(Transition(s["obs"][i], s["action"][i], s["reward"][i], s["next_obs"][i],
+                                bool(s["terminated"][i])))
 
     def slots(self, ranks: np.ndarray) -> np.ndarray:
         """Ring slot of each recency rank (0 = newest, len-1 = oldest)."""

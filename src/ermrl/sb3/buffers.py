@@ -34,6 +34,7 @@ from ermrl.replay import (
     PrioritizedReplay,
     SingleReplay,
     Storage,
+    Transition,
     annealed_beta,
     lap_priority,
     per_priority,
@@ -141,8 +142,8 @@ class ErmrlReplayBuffer(ReplayBuffer):
             # A time limit is not a terminal: store terminated = False and bootstrap through it.
             cut = self.handle_timeout_termination and infos[i].get("TimeLimit.truncated", False)
             key = bool(keys[i]) if keys is not None else bool(infos[i].get("erm_key", False))
-            self.replay.add(obs[i], action[i], float(reward[i]), next_obs[i],
-                            bool(done[i]) and not cut, key=key)
+            self.replay.add(Transition(obs[i], action[i], float(reward[i]), next_obs[i],
+                                       bool(done[i]) and not cut, key))
             self.on_add(bool(done[i]))
         self.added += n
         self.pos = (self.pos + 1) % self.buffer_size  # SB3's per-env cursor, for its own checks
