@@ -7,7 +7,9 @@ config is written to `config.json` in every run folder. Stdlib only: this module
 from __future__ import annotations
 
 import dataclasses
+import math
 import re
+from collections.abc import Callable
 from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
 from typing import Any, Literal, get_args, get_origin, get_type_hints
@@ -35,15 +37,56 @@ VARIANTS: dict[str, tuple[str, str]] = {
 }
 
 
+# -- the constraint of each field, written beside it (checks.py applies them) -------------------
+@dataclass(frozen=True)
+class Check:
+    """What one field's value must satisfy; None (an unset option) always does."""
+
+    ok: Callable[[Any], bool]
+    needs: str
+    """The refusal's words after the flag: '--gamma must be in [0, 1], got 1.5'."""
+
+
+def checked(default: Any, check: Check) -> Any:
+    return field(default=default, metadata={"check": check})
+
+
+def at_least(lo: float) -> Check:
+    return Check(lambda v: v >= lo, f"must be >= {lo}")
+
+
+def above(lo: float) -> Check:
+    return Check(lambda v: v > lo, f"must be > {lo}")
+
+
+def within(lo: float, hi: float, left: str = "[", right: str = "]") -> Check:
+    """lo..hi, each end closed ('[', ']') or open ('(', ')'); NaN is never within."""
+    def ok(v: float) -> bool:
+        return (v >= lo if left == "[" else v > lo) and (v <= hi if right == "]" else v < hi)
+
+    return Check(ok, f"must be in {left}{lo}, {hi}{right}")
+
+
+POSITIVE = Check(lambda v: v > 0, "must be a positive integer")
+POSITIVE_NUMBER = Check(lambda v: v > 0 and math.isfinite(v), "must be a positive number")
+AT_LEAST_0, UNIT = at_least(0), within(0, 1)
+WIDTHS = Check(lambda v: len(v) > 0 and all(h > 0 for h in v), "needs one or more positive widths")
+STEPS = Check(lambda v: all(s >= 0 for s in v), "needs steps >= 0")
+CUSTOM_NAME = Check(lambda v: VARIANT_NAME.fullmatch(v) is not None
+                    and v not in (*VARIANTS, RANDOM),
+                    "must be lower-case letters, digits, '-' or '_' (starting with a letter) "
+                    "and not a built-in variant's name")
+
+
 @dataclass(frozen=True)
 class TD3Config:
     """TD3 extras (Fujimoto et al. 2018); noises are in units of max_action."""
 
-    target_noise: float = 0.2
+    target_noise: float = checked(0.2, AT_LEAST_0)
     """Std of the target policy smoothing noise."""
-    noise_clip: float = 0.5
+    noise_clip: float = checked(0.5, AT_LEAST_0)
     """The smoothing noise is clipped to [-noise_clip, noise_clip]."""
-    policy_delay: int = 2
+    policy_delay: int = checked(2, at_least(1))
     """The actor and all targets are updated once every `policy_delay` critic updates."""
 
 
@@ -51,9 +94,9 @@ class TD3Config:
 class SACConfig:
     """SAC v2 extras (Haarnoja et al. 2018b)."""
 
-    alpha: float | None = None
+    alpha: float | None = checked(None, AT_LEAST_0)
     """Fixed temperature; leave unset for the auto-tuned temperature (the default)."""
-    init_alpha: float = 1.0
+    init_alpha: float = checked(1.0, above(0))
     """Initial temperature when auto-tuned."""
     target_entropy: float | None = None
     """Target entropy of the auto-tuned temperature; unset means -dim(A)."""
@@ -71,19 +114,19 @@ class ERMConfig:
     """Keep key and non-key transitions apart; off gives one buffer (ablation)."""
     within_buffer: Literal["linear", "uniform"] = "linear"
     """How ranks are drawn inside each buffer."""
-    key_capacity: int = 1_000_000
+    key_capacity: int = checked(1_000_000, POSITIVE)
     """Capacity of the key buffer."""
-    non_capacity: int = 1_000_000
+    non_capacity: int = checked(1_000_000, POSITIVE)
     """Capacity of the non-key buffer."""
-    prt_start: float = 0.4
+    prt_start: float = checked(0.4, UNIT)
     """Prt_t at t = 0 (Prt_t = prt_start + (prt_end - prt_start) t/T)."""
-    prt_end: float = 0.2
+    prt_end: float = checked(0.2, UNIT)
     """Prt_t at t = T."""
-    k_t_coef: float = 50.0
+    k_t_coef: float = checked(50.0, AT_LEAST_0)
     """K_t = k_t_coef * t/T."""
     schedule_mode: Literal["fraction", "count"] = "fraction"
     """How K_t is read: as a fraction of the batch (default) or as a number of samples."""
-    min_key_size: int = 1
+    min_key_size: int = checked(1, at_least(1))
     """No key samples are drawn while the key buffer holds fewer than this many transitions."""
 
 
@@ -91,15 +134,15 @@ class ERMConfig:
 class AN2NConfig:
     """AN2N exploration: dilemma-state memory, key-state gate, noise on noise (spec section 3)."""
 
-    n_small: float = 0.05
+    n_small: float = checked(0.05, AT_LEAST_0)
     """DDPG/TD3: std of the small noise applied in every state (x max_action)."""
-    n_big: float = 0.4
+    n_big: float = checked(0.4, AT_LEAST_0)
     """DDPG/TD3: std of the big noise added on top in key states (x max_action)."""
     noise_combine: Literal["add", "replace"] = "add"
     """'add': small + big noise in key states; 'replace': big noise alone."""
-    sac_key_scale: float = 1.5
+    sac_key_scale: float = checked(1.5, above(0))
     """SAC: behaviour std multiplier in key states."""
-    sac_nonkey_scale: float = 0.5
+    sac_nonkey_scale: float = checked(0.5, above(0))
     """SAC: behaviour std multiplier in non-key states."""
     sac_scale_target: Literal["std", "variance"] = "std"
     """SAC: scale the std by c ('std') or the variance by c ('variance', std by sqrt(c))."""
@@ -107,22 +150,22 @@ class AN2NConfig:
         "return_to_go", "return_to_go_no_bootstrap", "critic_q", "episode_return"
     ] = "return_to_go"
     """How an evaluation state is scored; the lowest-scored states become dilemma states."""
-    k_dilemma: int = 100
+    k_dilemma: int = checked(100, POSITIVE)
     """Dilemma states kept per evaluation round (or per episode with pool='episode')."""
     pool: Literal["round", "episode"] = "round"
     """Select the k lowest over the whole round, or per episode."""
-    dilemma_capacity: int = 100_000
+    dilemma_capacity: int = checked(100_000, POSITIVE)
     """FIFO capacity of the dilemma memory, in states."""
     center: bool = False
     """Subtract a running observation mean before the cosine similarity."""
     gate: Literal["threshold", "quantile"] = "quantile"
     """Key if sim is in the top target_fraction of recent states ('quantile', the default chosen
     by calibration, docs/an2n-calibration.md) or if sim >= tau_sim ('threshold', the spec's)."""
-    tau_sim: float = 0.95
+    tau_sim: float = checked(0.95, within(-1, 1))
     """Cosine-similarity threshold of the threshold gate."""
-    quantile_window: int = 10_000
+    quantile_window: int = checked(10_000, at_least(100))
     """Number of recent similarities the quantile gate ranks against."""
-    target_fraction: float | None = 0.1
+    target_fraction: float | None = checked(0.1, within(0, 1, "(", ")"))
     """Quantile gate: share of states to flag; unset (None) follows the Prt_t schedule."""
 
 
@@ -130,13 +173,13 @@ class AN2NConfig:
 class PERConfig:
     """Prioritized experience replay, proportional (Schaul et al. 2016; spec 10.2)."""
 
-    alpha: float = 0.6
+    alpha: float = checked(0.6, AT_LEAST_0)
     """P(i) = p_i^alpha / sum_k p_k^alpha with p_i = |delta_i| + eps."""
-    beta0: float = 0.4
+    beta0: float = checked(0.4, UNIT)
     """Importance-sampling exponent at the first update, annealed linearly ..."""
-    beta_end: float = 1.0
+    beta_end: float = checked(1.0, UNIT)
     """... to this at the last step."""
-    eps: float = 1e-6
+    eps: float = checked(1e-6, above(0))
     """Added to |delta| so that no transition's priority is zero."""
     weight_norm: Literal["buffer", "batch"] = "buffer"
     """Divide the weights by their maximum over the whole buffer (exact, a min-tree) or over the
@@ -147,9 +190,9 @@ class PERConfig:
 class LAPConfig:
     """LAP and PAL (Fujimoto, Meger & Precup 2020; spec 10.4)."""
 
-    alpha: float = 0.4
+    alpha: float = checked(0.4, AT_LEAST_0)
     """LAP: P(i) proportional to max(|delta_i|, min_priority)^alpha; PAL's loss uses it too."""
-    min_priority: float = 1.0
+    min_priority: float = checked(1.0, above(0))
     """Floor of a priority, and the Huber loss's threshold kappa."""
 
 
@@ -157,16 +200,16 @@ class LAPConfig:
 class EREConfig:
     """Emphasizing recent experience (Wang & Ross 2019; spec 10.3)."""
 
-    eta0: float = 0.996
+    eta0: float = checked(0.996, within(0, 1, "("))
     """eta at t = 0; the k-th of K updates draws from the N * eta^(k * max_ep_len / K) newest."""
-    eta_end: float = 1.0
+    eta_end: float = checked(1.0, within(0, 1, "("))
     """eta at t = T (1 = uniform over the buffer)."""
-    c_min: int = 5000
+    c_min: int = checked(5000, at_least(1))
     """The window never shrinks below this many transitions (or the buffer size, if smaller)."""
     mode: Literal["episodic", "per_step"] = "episodic"
     """'episodic': after each episode, as many updates as it had steps (the paper); 'per_step':
     one update per step, k = (update mod max_ep_len) + 1."""
-    max_ep_len: int = 1000
+    max_ep_len: int = checked(1000, at_least(1))
     """The 1000 in the exponent (the envs' maximum episode length)."""
 
 
@@ -192,7 +235,7 @@ class RunConfig:
     """Learning algorithm; 'random' evaluates the uniform random policy (the paper's Random row)."""
     env: str = "HalfCheetah-v5"
     """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
-    total_steps: int = 1_000_000
+    total_steps: int = checked(1_000_000, POSITIVE)
     """Environment steps T, warm-up included."""
     seed: int = 0
     """Seed of everything: networks, noise, sampling, the training env (the eval env uses seed+100)."""
@@ -207,39 +250,39 @@ class RunConfig:
     experience), cer (newest transition in every batch). docs/replay.md."""
     explore: ExploreKind = "gaussian"
     """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
-    variant_name: str | None = None
+    variant_name: str | None = checked(None, CUSTOM_NAME)
     """Name of a custom variant (a sweep grid's [variants.NAME]) in folder names and reports;
     unset: the built-in name of the (replay, explore) pair."""
-    expl_noise: float = 0.1
+    expl_noise: float = checked(0.1, AT_LEAST_0)
     """DDPG/TD3 baseline exploration std (x max_action); not used by SAC or AN2N."""
 
-    warmup_steps: int = 10_000
+    warmup_steps: int = checked(10_000, AT_LEAST_0)
     """Uniform-random steps before learning starts."""
-    batch_size: int = 100
+    batch_size: int = checked(100, POSITIVE)
     """Minibatch size (bs_sum)."""
-    buffer_size: int = 1_000_000
+    buffer_size: int = checked(1_000_000, POSITIVE)
     """Replay capacity (uniform and linear replay)."""
-    hidden_sizes: tuple[int, ...] = (256, 256)
+    hidden_sizes: tuple[int, ...] = checked((256, 256), WIDTHS)
     """Hidden layer widths of actor and critics."""
-    lr: float = 1e-3
+    lr: float = checked(1e-3, POSITIVE_NUMBER)
     """Adam learning rate of actor, critics and SAC temperature."""
-    gamma: float = 0.99
+    gamma: float = checked(0.99, UNIT)
     """Discount."""
-    tau: float = 0.005
+    tau: float = checked(0.005, within(0, 1, "("))
     """Soft target update rate."""
-    update_every: int = 1
+    update_every: int = checked(1, POSITIVE)
     """Gradient updates happen every this many env steps after warm-up."""
-    updates_per_step: int = 1
+    updates_per_step: int = checked(1, POSITIVE)
     """Updates at each such step, each on its own minibatch (SB3's gradient_steps; the
     update-to-data ratio is updates_per_step / update_every)."""
-    max_episode_steps: int | None = None
+    max_episode_steps: int | None = checked(None, POSITIVE)
     """Override the env's time limit."""
 
-    eval_every: int = 4000
+    eval_every: int = checked(4000, POSITIVE)
     """Evaluate every this many env steps (and at step 0 and at the end)."""
-    eval_episodes: int = 10
+    eval_episodes: int = checked(10, POSITIVE)
     """Deterministic episodes per evaluation."""
-    log_every: int = 1000
+    log_every: int = checked(1000, POSITIVE)
     """Write a train.csv row every this many env steps."""
     tensorboard: bool = False
     """Also log to TensorBoard (needs the 'tensorboard' extra)."""
@@ -249,12 +292,13 @@ class RunConfig:
     """Hold the run's process to this core (Linux). Unset: free, which lets a lone run's XLA
     thread compute while Python steps the env (docs/performance.md); a sweep holds each of its
     workers to a core of its own."""
-    checkpoint_every: int = 50_000
+    checkpoint_every: int = checked(50_000, Check(lambda v: v >= 0, "must be >= 0 (0 turns "
+                                                  "periodic checkpoints off)"))
     """Write a checkpoint at the first episode boundary after every this many steps (and on
     SIGINT/SIGTERM); 0 turns the periodic ones off. `ermrl resume` continues from it exactly."""
     keep_checkpoint: bool = False
     """Keep the last checkpoint (replay buffers included) after the run finishes."""
-    record_states: tuple[int, ...] = ()
+    record_states: tuple[int, ...] = checked((), STEPS)
     """Save the evaluation states and their Q values at the first evaluation at or after each
     of these steps (states/step_<t>.npz; the paper's Figure 1 diagnostic)."""
 
