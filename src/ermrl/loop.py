@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from ermrl import checkpoint, results
 from ermrl.algos import make_agent
-from ermrl.config import RunConfig, to_dict, validate
+from ermrl.config import RANDOM, RunConfig, to_dict, validate
 from ermrl.envs import action_bounds, env_dims, make_env
 from ermrl.errors import ConfigError, NonFiniteError, Stopped, WriteError
 from ermrl.evaluate import episode_returns, evaluate
@@ -318,7 +318,7 @@ def _all_finite(tree: Any) -> jax.Array:
 
 def run(cfg: RunConfig, resume: bool = False) -> Path:
     """Train one run end to end (or continue it from its checkpoint); returns the run folder."""
-    if cfg.algo == "random":
+    if cfg.algo == RANDOM:  # the paper's Random row: evaluation only, no learner
         from ermrl.random_policy import run_random
 
         return run_random(cfg)
