@@ -8,8 +8,8 @@ import pytest
 
 from ermrl import loop, results
 from ermrl.config import AN2NConfig
-from ermrl.explore import AN2N
-from ermrl.replay import DualReplay
+from ermrl.explore import AN2N, make_explorer
+from ermrl.replay import DualReplay, make_replay
 from helpers import tiny
 
 
@@ -17,38 +17,50 @@ def read(path):
     return list(csv.DictReader(path.open()))
 
 
-def test_routing_warmup_and_eval_protocol(tmp_path, monkeypatch):
-    flags, adds, evals = [], [], []
-    real_call, real_add = AN2N.__call__, DualReplay.add
-    real_eval = loop.evaluate
+class Recorded:
+    """A component passed into the run, delegating to the real one and noting what the loop did."""
 
-    def call(self, obs, loc, scale, rng, progress):
-        action, key = real_call(self, obs, loc, scale, rng, progress)
-        flags.append((len(self.memory), key))
+    def __init__(self, inner):
+        self.inner, self.calls = inner, []
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def __len__(self):
+        return len(self.inner)
+
+
+class RecordedExplorer(Recorded):
+    def __call__(self, obs, loc, scale, rng, progress):
+        action, key = self.inner(obs, loc, scale, rng, progress)
+        self.calls.append((len(self.inner.memory), key))
         return action, key
 
-    def add(self, *transition, key=False):
-        adds.append(key)
-        real_add(self, *transition, key=key)
 
-    def evaluate(env, policy, episodes):
-        evals.append(episodes)
-        return real_eval(env, policy, episodes)
+class RecordedReplay(Recorded):
+    def add(self, tr):
+        self.calls.append(tr.key)
+        self.inner.add(tr)
 
-    monkeypatch.setattr(AN2N, "__call__", call)
-    monkeypatch.setattr(DualReplay, "add", add)
-    monkeypatch.setattr(loop, "evaluate", evaluate)
+
+def test_routing_warmup_and_eval_protocol(tmp_path):
     cfg = tiny(tmp_path / "r", algo="td3", env="Hopper-v5", replay="erm", explore="an2n",
                total_steps=900, an2n=AN2NConfig(gate="threshold", tau_sim=0.5))
-    run = loop.run(cfg)
-    warm = cfg.warmup_steps
+    obs_dim, act_dim = 11, 3  # Hopper-v5
+    replay = RecordedReplay(make_replay(cfg, obs_dim, act_dim))
+    explorer = RecordedExplorer(make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise,
+                                              obs_dim, False, cfg.gamma))
+    run = loop.run(cfg, replay=replay, explorer=explorer)
+    adds, flags, warm = replay.calls, explorer.calls, cfg.warmup_steps
+    assert isinstance(replay.inner, DualReplay) and isinstance(explorer.inner, AN2N)
     assert len(adds) == 900 and not any(adds[:warm])  # warm-up transitions are non-key
     assert [k for _, k in flags] == adds[warm:]  # key iff the big noise was applied at s_t
     assert all(not k for size, k in flags if size == 0)  # no key while the memory is empty
     assert any(adds)
+    assert len(replay.inner.key) == sum(adds)  # and the key ones went to the key buffer
     rows = read(run / results.EVAL)
     assert [int(r["step"]) for r in rows] == [0, 300, 600, 900]
-    assert evals == [2, 2, 2, 2]
+    assert [c for c in rows[0] if c.startswith("return_")] == ["return_0", "return_1"]  # 2 eps
 
 
 @pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])

@@ -1,8 +1,5 @@
-"""The one interaction / update loop (spec section 6): `run(cfg) -> run_dir`.
-
-(Named loop.py, not train.py, so that the package-level function `ermrl.train` is not shadowed by
-a submodule of the same name once imported.)
-"""
+"""The one interaction / update loop (spec section 6): `run(cfg) -> run_dir`. (Not train.py: a
+submodule of that name would shadow the package-level function `ermrl.train` once imported.)"""
 
 from __future__ import annotations
 
@@ -47,10 +44,14 @@ def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
 class Run:
     """Everything one run holds: envs, agent state, replay, exploration, logs.
 
-    `resume=True` continues the run in cfg.run_dir() from its checkpoint (checkpoint.py)."""
+    `resume=True` continues the run in cfg.run_dir() from its checkpoint (checkpoint.py). A
+    `replay` or `explorer` given replaces the one cfg names (a test's recording wrapper, a
+    user's own component: anything with the types.Replay / types.Explorer methods)."""
 
-    def __init__(self, cfg: RunConfig, resume: bool = False) -> None:
+    def __init__(self, cfg: RunConfig, resume: bool = False, *, replay: Replay | None = None,
+                 explorer: Explorer | None = None) -> None:
         validate(cfg)
+        self.parts = replay, explorer
         if cfg.tensorboard:
             try:
                 import tensorboardX  # noqa: F401
@@ -77,9 +78,11 @@ class Run:
     def _build(self, obs_dim: int, saved: Any) -> None:
         cfg = self.cfg
         self.agent = make_agent(cfg, obs_dim, self.act_dim)
-        self.replay: Replay = make_replay(cfg, obs_dim, self.act_dim)
-        self.explorer: Explorer = make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim,
-                                      self.agent.stochastic, cfg.gamma)
+        replay, explorer = self.parts  # (not `or`: an empty replay is falsy)
+        self.replay: Replay = make_replay(cfg, obs_dim, self.act_dim) if replay is None else replay
+        self.explorer: Explorer = explorer if explorer is not None else make_explorer(
+            cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim, self.agent.stochastic,
+            cfg.gamma)
         self.rng = np.random.default_rng(cfg.seed)
         self.state = self.agent.init(jax.random.PRNGKey(cfg.seed))
         self.obs, _ = self.env.reset(seed=cfg.seed)
@@ -316,8 +319,9 @@ def _all_finite(tree: Any) -> jax.Array:
     return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
 
 
-def run(cfg: RunConfig, resume: bool = False) -> Path:
-    """Train one run end to end (or continue it from its checkpoint); returns the run folder."""
+def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
+    """Train one run end to end (or continue it from its checkpoint); returns the run folder.
+    `parts`: Run's `replay=` / `explorer=`, in place of the ones cfg names."""
     if cfg.algo == RANDOM:  # the paper's Random row: evaluation only, no learner
         from ermrl.random_policy import run_random
 
@@ -328,7 +332,7 @@ def run(cfg: RunConfig, resume: bool = False) -> Path:
     # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
     # XLA computes on (docs/benchmarks.md, cost of ERM + AN2N).
     with threadpool_limits(limits=1, user_api="blas"):
-        return _run(Run(cfg, resume))
+        return _run(Run(cfg, resume, **parts))
 
 
 def resume(run_dir: Path, cpu: int | None = None) -> Path:
