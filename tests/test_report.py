@@ -69,6 +69,19 @@ def test_table1_matches_numbers_computed_by_hand(runs_dir):
     assert wide.loc["TD3", "Swimmer-v5"] == "7.0 (1/2)"
 
 
+def test_by_seed_lists_each_finished_run_under_its_seed(runs_dir, tmp_path):
+    runs, evals = report.load_runs(runs_dir)
+    w = report.by_seed(report.scores(runs, evals), "final")
+    assert list(w.columns) == ["seed 0", "seed 1", "seed 2"]
+    assert list(w.loc["Hopper-v5 / TD3"]) == ["20.0", "40.0", "60.0"]
+    assert list(w.loc["Hopper-v5 / TD3+ERM"]) == ["50.0", "70.0", "90.0"]
+    assert list(w.loc["Swimmer-v5 / TD3+ERM"]) == ["11.0", "", ""]  # seed 1 is unfinished
+    assert list(w.index).index("Hopper-v5 / TD3") < list(w.index).index("Hopper-v5 / TD3+ERM")
+    out = tmp_path / "rep"
+    assert make_report(ReportArgs(runs_dir, out=out, reps=200)) == 0
+    assert "| Hopper-v5 / TD3 | 20.0 | 40.0 | 60.0 |" in (out / "final_by_seed.md").read_text()
+
+
 def test_unfinished_and_missing_runs_are_shown(runs_dir, tmp_path):
     out = tmp_path / "rep"
     assert make_report(ReportArgs(runs_dir, out=out, reps=200)) == 0

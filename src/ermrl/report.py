@@ -156,6 +156,18 @@ def wide(t: pd.DataFrame, bold: tuple[str, str]) -> pd.DataFrame:
     return w.loc[list(dict.fromkeys(t.row))]
 
 
+def by_seed(sc: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """Each finished run's score, a row per (env, Table 1 row) and a column per seed. Runs of
+    one seed start from the same networks and env seeds; their noise and batches differ."""
+    if sc.empty:
+        return pd.DataFrame()
+    t = sc.assign(text=[_num(x) for x in sc[metric]], key=[f"{e} / {lab}" for e, lab
+                                                         in zip(sc.env, sc.label)])
+    w = t.pivot(index="key", columns="seed", values="text").fillna("")
+    w.columns = [f"seed {c}" for c in w.columns]
+    return w.loc[list(dict.fromkeys(t.sort_values(["env", "order"]).key))]
+
+
 def markdown(w: pd.DataFrame) -> str:
     cols = ["", *w.columns]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]

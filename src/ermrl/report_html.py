@@ -51,6 +51,10 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
                                                           caption))
         shown.append(dict(title=caption, md=report.markdown(md),
                           html=_html_table(report.wide(t, ("<b>", "</b>")))))
+        if metric == "final" and not (seeds := report.by_seed(sc, metric)).empty:
+            _write(out / "final_by_seed.md", report.markdown(seeds) + "\n")
+            shown.append(dict(title="Final evaluation of each run, by seed", md=report.markdown(
+                seeds), html=_html_table(seeds)))
         if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
             bp.to_csv(out / "table1_vs_paper.csv")
             title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
