@@ -51,7 +51,6 @@ class Run:
     def __init__(self, cfg: RunConfig, resume: bool = False, *, replay: Replay | None = None,
                  explorer: Explorer | None = None) -> None:
         validate(cfg)
-        self.parts = replay, explorer
         if cfg.tensorboard:
             try:
                 import tensorboardX  # noqa: F401
@@ -70,15 +69,16 @@ class Run:
         else:
             self.lock = results.RunLock(self.run_dir).acquire()
         try:
-            self._build(obs_dim, saved)
+            self._build(obs_dim, saved, replay, explorer)
         except BaseException:
             self.lock.release()
             raise
 
-    def _build(self, obs_dim: int, saved: Any) -> None:
+    def _build(self, obs_dim: int, saved: Any, replay: Replay | None,
+               explorer: Explorer | None) -> None:
         cfg = self.cfg
         self.agent = make_agent(cfg, obs_dim, self.act_dim)
-        replay, explorer = self.parts  # (not `or`: an empty replay is falsy)
+        # `is None`, not `or`: an empty replay is falsy
         self.replay: Replay = make_replay(cfg, obs_dim, self.act_dim) if replay is None else replay
         self.explorer: Explorer = explorer if explorer is not None else make_explorer(
             cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim, self.agent.stochastic,

@@ -2,7 +2,7 @@
 newest transition appended). A sampler is a rank function (uniform, linear) or a stateful
 `Sampler` (PER and LAP: `PrioritySampler`; ERE: `RecentSampler`) under one `SingleReplay`.
 
-Every replay has `add(..., key=)`, `sample(n, rng, progress) -> Sample`, `update_priorities(
+Every replay has `add(Transition)`, `sample(n, rng, progress) -> Sample`, `update_priorities(
 slots, td_abs)` (a no-op unless `prioritised`), `state()`/`restore()` and `len()`.
 """
 

@@ -1,6 +1,6 @@
 """Mixing: one buffer, or ERM's key / non-key pair with the scheduled key fraction (spec 4.2-4.3).
 
-Key-ness is decided outside: the loop calls `add(..., key=...)`. `sample` returns the batch, its
+Key-ness is decided outside: the loop calls `add(Transition(..., key))`. `sample` returns the batch, its
 ring slots and a per-row "came from the key buffer" mask, and leaves no state behind for a later
 call.
 """
