@@ -10,12 +10,14 @@ pinned is faster). Blocks of steps alternate between the contenders so machine n
 alike. By default the whole process is held to one core (as a sweep worker is); --unpinned leaves
 it free.
 
-    python benchmarks/throughput.py            # ~15 minutes
-    python benchmarks/throughput.py --quick    # ~5 minutes
+    python benchmarks/throughput.py            # 6-15 minutes, by machine
+    python benchmarks/throughput.py --quick    # 3-5 minutes
+    python benchmarks/throughput.py --quick --repeat 5   # five fresh processes: medians, ranges
 
 Needs the bench extra (Stable-Baselines3, sbx-rl, torch==2.13.0 CPU). Last line:
 RESULT sac_vs_sb3=.. sac_vs_sbx=.. td3_vs_sb3=.. td3_vs_sbx=.. ddpg_vs_sb3=.. ddpg_vs_sbx=..
        erm_overhead=.. floor_sac=.. pinning_gain=.. pinned=0|1
+(with --repeat N: the medians over the N processes, after a line with the ratios' ranges)
 """
 
 from __future__ import annotations
@@ -171,11 +173,40 @@ def sac_floor(repeats: int) -> tuple[float, float]:
     return best(one_update), best(lambda: jax.block_until_ready(products(mats)))
 
 
+def repeated(argv: list[str], n: int) -> int:
+    """The whole benchmark n times, each in a fresh process, then the median of each ratio and
+    its range over the processes: one process's ratios are steady block to block yet move by
+    10% from one process to the next on a shared machine, so a ratio near a target is judged by
+    the median of several."""
+    import statistics
+    import subprocess
+
+    runs: list[dict[str, float]] = []
+    for i in range(n):
+        out = subprocess.run([sys.executable, __file__, *argv], check=True, text=True,
+                             capture_output=True).stdout
+        line = next(x for x in out.splitlines() if x.startswith("RESULT "))
+        print(f"process {i + 1}/{n}: {line}", flush=True)
+        runs.append({k: float(v) for k, v in (kv.split("=") for kv in line.split()[1:])})
+    spread = " ".join(f"{k}={min(r[k] for r in runs):.2f}..{max(r[k] for r in runs):.2f}"
+                      for k in runs[0] if k.endswith("_vs_sbx"))
+    print(f"range over {n} processes: {spread}")
+    print(f"RESULT processes={n} " + " ".join(
+        f"{k}={statistics.median(r[k] for r in runs):.3f}" for k in runs[0] if k != "pinned")
+          + f" pinned={int(runs[0]['pinned'])}")
+    return 0
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (~5 minutes)")
     p.add_argument("--unpinned", action="store_true", help="leave the process free on every core")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="run the whole benchmark this many times, each in a fresh process, and "
+                        "report the median ratios and their range")
     a = p.parse_args()
+    if a.repeat > 1:
+        return repeated([x for x in ("--quick", "--unpinned") if getattr(a, x[2:])], a.repeat)
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(limits=1, user_api="blas")  # as loop.run does
