@@ -5,6 +5,7 @@ import csv
 import json
 
 import numpy as np
+import pandas as pd
 import pytest
 from rliable import metrics
 
@@ -123,6 +124,29 @@ def test_confidence_intervals_cover_the_point_and_are_reproducible(runs_dir):
     assert a1.equals(a2) and p1.equals(p2)
     assert ((a1.ci_low <= a1.iqm + 1e-12) & (a1.iqm <= a1.ci_high + 1e-12)).all()
     assert set(p1.comparison) == {"TD3+ERM > TD3"}
+
+
+def test_confidence_intervals_do_not_hang_on_numpys_global_rng():
+    """rliable 1.2 resamples with np.random.choice whatever random_state it is given: five runs a
+    row give thousands of distinct resamples, so an unseeded global RNG moves the CIs."""
+    rng = np.random.default_rng(0)
+    rows = [dict(label=lab, algo="sac", variant=v, env="E", seed=s, final=f)
+            for lab, v, mu in (("SAC", "base", 0.0), ("SAC+ERM", "erm", 0.3))
+            for s, f in enumerate(rng.normal(mu, 1.0, 5))]
+    sc = pd.DataFrame(rows)
+    np.random.seed(1)
+    a1, p1 = report.aggregates(sc, 300, seed=3)
+    after = np.random.random()
+    np.random.seed(2)
+    a2, p2 = report.aggregates(sc, 300, seed=3)
+    assert a1.equals(a2) and p1.equals(p2)
+    np.random.seed(1)
+    assert np.random.random() == after  # the caller's global state is left as it was
+    # A row added in between (same normalisation) moves no other row's CI.
+    mid = sc[sc.label == "SAC"].assign(label="SAC+LINEAR", variant="linear")
+    mid = mid.assign(final=mid.final + (sc.groupby("label").final.mean().diff().iloc[-1]) / 2)
+    a3, _ = report.aggregates(pd.concat([sc, mid]), 300, seed=3)
+    assert a3[a3.row != "SAC+LINEAR"].reset_index(drop=True).equals(a1)
 
 
 def test_report_of_an_empty_folder_is_one_clear_error(tmp_path):

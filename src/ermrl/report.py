@@ -6,6 +6,7 @@ imports JAX, so it starts fast on a laptop that holds nothing but the results.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 from dataclasses import dataclass
@@ -250,13 +251,34 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     return float(np.mean(gt + 0.5 * eq))
 
 
+@contextlib.contextmanager
+def global_numpy_seed(seed: int):  # type: ignore[no-untyped-def]
+    """rliable 1.2's bootstraps draw their resamples from numpy's global RNG (`np.random.choice`)
+    and ignore the `random_state` they are handed, so a report's CIs changed from one run to the
+    next. Each estimate is made with the global RNG seeded, and the caller's state put back."""
+    saved = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(saved)
+
+
+def interval(scores: dict, func, reps: int, seed: int):  # type: ignore[no-untyped-def]
+    """rliable's stratified-bootstrap estimate, the same for the same scores and seed whatever
+    was estimated before it."""
+    from rliable import library as rly
+
+    with global_numpy_seed(seed):
+        return rly.get_interval_estimates(scores, func, reps=reps,
+                                          random_state=np.random.RandomState(seed))
+
+
 def aggregates(sc: pd.DataFrame, reps: int, seed: int,
                against: str | None = None) -> tuple[pd.DataFrame, pd.DataFrame]:
     """IQM of normalised final returns with 95% stratified-bootstrap CIs per row, and the
     probability that each variant improves on its algorithm's base (rliable), and on its
     algorithm's `against` variant when one is named."""
-    from rliable import library as rly
-
     # arch (under rliable) warns that RandomState is deprecated; it is what rliable passes on.
     warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
     sc = normalised(sc)
@@ -266,8 +288,7 @@ def aggregates(sc: pd.DataFrame, reps: int, seed: int,
             if (m := matrix(g, envs, "score")) is not None}
     rows = []
     for lab, m in mats.items():
-        point, ci = rly.get_interval_estimates({lab: m}, iqm, reps=reps,
-                                               random_state=np.random.RandomState(seed))
+        point, ci = interval({lab: m}, iqm, reps, seed)
         rows.append(dict(row=lab, iqm=point[lab][0], ci_low=ci[lab][0][0], ci_high=ci[lab][1][0],
                          runs=m.shape[0], tasks=m.shape[1]))
     pois = []
@@ -280,8 +301,7 @@ def aggregates(sc: pd.DataFrame, reps: int, seed: int,
             x, y = mats[lab], mats[ref]
             n = min(len(x), len(y))  # rliable's PoI needs as many runs on each side
             pair = {f"{lab} > {ref}": (x[:n], y[:n])}
-            point, ci = rly.get_interval_estimates(pair, probability_of_improvement, reps=reps,
-                                                   random_state=np.random.RandomState(seed))
+            point, ci = interval(pair, probability_of_improvement, reps, seed)
             k = next(iter(pair))
             lo, hi = np.ravel(ci[k])
             pois.append(dict(comparison=k, p=float(point[k]), ci_low=float(lo), ci_high=float(hi),
