@@ -48,7 +48,7 @@ def test_custom_variant_settings_reach_the_configs(tmp_path):
                                                                          "erm-var")
     assert (var.an2n.sac_scale_target, var.erm.within_buffer, var.total_steps) == (
         "variance", "uniform", 400)
-    erm = by["sac-erm-Pendulum-v1-s0"]  # the built-in keeps the defaults and its own name
+    erm = by["sac-erm-Pendulum-v1-s0"]  # the built-in keeps its own name and what its table pins
     assert (erm.variant_name, erm.an2n.sac_scale_target, erm.erm.within_buffer) == (
         None, "std", "linear")
 

@@ -144,8 +144,9 @@ class AN2NConfig:
     """SAC: behaviour std multiplier in key states."""
     sac_nonkey_scale: float = checked(0.5, above(0))
     """SAC: behaviour std multiplier in non-key states."""
-    sac_scale_target: Literal["std", "variance"] = "std"
-    """SAC: scale the std by c ('std') or the variance by c ('variance', std by sqrt(c))."""
+    sac_scale_target: Literal["std", "variance"] = "variance"
+    """SAC: scale the variance by c ('variance': the std by sqrt(c), the paper's words) or the
+    std by c ('std', the default until 2026-12-17); docs/decisions.md says why."""
     score: Literal[
         "return_to_go", "return_to_go_no_bootstrap", "critic_q", "episode_return"
     ] = "return_to_go"

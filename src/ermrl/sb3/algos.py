@@ -192,7 +192,7 @@ class ERMDDPG(_AN2N, DDPG):
 
 
 class ERMSAC(_AN2N, SAC):
-    """SAC with AN2N: the behaviour std x 1.5 in key states, x 0.5 elsewhere (an2n=...)."""
+    """SAC with AN2N: the behaviour variance x 1.5 in key states, x 0.5 elsewhere (an2n=...)."""
 
     stochastic = True
 
