@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 from pathlib import Path
 
 import pytest
@@ -195,6 +196,9 @@ def test_ray_backend_on_a_local_two_cpu_instance(tmp_path):
     for name in ("td3-base-Pendulum-v1-s1", "random-Pendulum-v1-s1"):
         assert results.is_done(out / name)
         assert len(results.read_csv(out / name / "eval.csv")) == 3  # steps 0, 200, 400
+    if hasattr(os, "sched_setaffinity"):  # each task held to one core it claimed
+        log = (out / "_sweep" / "td3-base-Pendulum-v1-s1.log").read_text()
+        assert len(json.loads(re.search(r"on cores (\[[0-9, ]+\])", log).group(1))) == 1
 
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
@@ -220,6 +224,21 @@ def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
             assert all(len(p) == 1 for p in placed) and placed[0] != placed[1]
         else:
             assert placed == [cores, cores]
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs CPU affinity and two cores")
+def test_ray_tasks_claim_distinct_free_cores_and_give_them_back(tmp_path):
+    from ermrl.executors import claimed_core
+
+    cores = sorted(os.sched_getaffinity(0))
+    with claimed_core(tmp_path) as a, claimed_core(tmp_path) as b:
+        assert (a, b) == ({cores[0]}, {cores[1]})
+        if len(cores) == 2:
+            with claimed_core(tmp_path) as c:
+                assert c is None  # every core taken: free rather than share
+    with claimed_core(tmp_path) as again:
+        assert again == {cores[0]}
 
 
 def test_a_second_sweep_on_a_running_sweeps_folder_is_refused(tmp_path):

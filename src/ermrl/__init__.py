@@ -17,8 +17,8 @@ if TYPE_CHECKING:
 
 def train(config: RunConfig) -> Path:
     """Train one run and return its run folder (see `ermrl.config.RunConfig`). Before JAX's
-    first import this also sets one compute thread, unless XLA_FLAGS or *_NUM_THREADS say
-    otherwise (ermrl.threads)."""
+    first import this also sets BLAS and Eigen to one thread, unless XLA_FLAGS or *_NUM_THREADS
+    say otherwise (ermrl.threads); `config.cpu` holds the run to one core."""
     from ermrl.threads import single_thread_defaults
 
     single_thread_defaults()

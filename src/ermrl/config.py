@@ -290,9 +290,9 @@ class RunConfig:
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
     cpu: int | None = None
-    """Hold the run's process to this core (Linux). Unset: free, which lets a lone run's XLA
-    thread compute while Python steps the env (docs/performance.md); a sweep holds each of its
-    workers to a core of its own."""
+    """Hold the run's process to this core (Linux). Unset: free, so that a lone run's XLA pool
+    computes on every core (docs/performance.md); a sweep holds each of its workers to a core of
+    its own."""
     checkpoint_every: int = checked(50_000, Check(lambda v: v >= 0, "must be >= 0 (0 turns "
                                                   "periodic checkpoints off)"))
     """Write a checkpoint at the first episode boundary after every this many steps (and on

@@ -1,12 +1,14 @@
 """Where a sweep's runs execute: a local pool of worker processes (default) or Ray tasks.
 
-Either way each run is one `python -m ermrl.worker` process limited to one thread, writing the
-usual run folder. A run that fails is reported with the last line it printed and the others go
+Either way each run is one `python -m ermrl.worker` process held to one core of its own (the pool
+places worker k on core k; a Ray task claims a free core of its node), writing the usual run
+folder. A run that fails is reported with the last line it printed and the others go
 on. No JAX here.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import secrets
 import shutil
@@ -14,7 +16,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,8 +48,9 @@ def retryable(code: int) -> bool:
 
 
 def child_env() -> dict[str, str]:
-    """A worker computes on one thread: the pool runs one worker per core. The user's own
-    XLA_FLAGS are kept and the single-thread flags appended, as XLA reads the last."""
+    """A worker's BLAS and Eigen on one thread (XLA's own pool follows the core it is held to).
+    The user's own XLA_FLAGS are kept and the single-thread flags appended, as XLA reads the
+    last."""
     env = {**os.environ, **BLAS_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
     env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {XLA_ONE_THREAD}".strip()
     return env
@@ -69,6 +72,35 @@ def slot_cores(workers: int) -> list[set[int]] | None:
         return None
     cores = sorted(os.sched_getaffinity(0))
     return [{cores[k % len(cores)]} for k in range(workers)]
+
+
+@contextlib.contextmanager
+def claimed_core(folder: Path | None = None) -> Iterator[set[int] | None]:
+    """A core of this node that no other ermrl task holds, for as long as the block runs. Ray
+    counts a task's CPUs but does not say which core is its own, and an unpinned run starts
+    XLA threads for every core it may use: tasks side by side would then share cores. One lock
+    file per core (flock, dropped by the kernel if the process dies); None where affinity is not
+    supported or every core is taken (the run then goes free rather than share a core)."""
+    if not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    import fcntl
+
+    folder = folder or Path(tempfile.gettempdir()) / f"ermrl-cores-{os.getuid()}"
+    folder.mkdir(parents=True, exist_ok=True)
+    for core in sorted(os.sched_getaffinity(0)):
+        f = (folder / f"core-{core}.lock").open("a")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # held by another task
+            f.close()
+            continue
+        try:
+            yield {core}
+        finally:
+            f.close()
+        return
+    yield None
 
 
 def start_worker(config: dict[str, Any], name: str, work: Path,
@@ -137,12 +169,13 @@ def ray_task(config: dict[str, Any], name: str, out: str, token: str) -> tuple[i
     directly; otherwise it runs in a temporary folder and its files travel back to the driver."""
     t0, shared = time.perf_counter(), Path(out, WORK, "token")
     if shared.is_file() and shared.read_text() == token:
-        proc, log = start_worker(config, name, Path(out) / WORK)
-        o = _outcome(name, proc.wait(), t0, log)
+        with claimed_core() as core:
+            proc, log = start_worker(config, name, Path(out) / WORK, core)
+            o = _outcome(name, proc.wait(), t0, log)
         return o.code, o.error, None
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, claimed_core() as core:
         run_dir = Path(tmp) / name
-        proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK)
+        proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK, core)
         o = _outcome(name, proc.wait(), t0, log)
         files = {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
                  if p.is_file()} if run_dir.is_dir() else {}

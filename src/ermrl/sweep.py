@@ -247,7 +247,7 @@ class SweepArgs:
     set: tuple[str, ...] = ()
     """Extra overrides KEY=VALUE for every run, e.g. --set total_steps=20000 an2n.gate=threshold."""
     workers: int = os.cpu_count() or 1
-    """Runs at a time (local backend); each run uses one thread."""
+    """Runs at a time (local backend); each run is held to a core of its own (--pin-cores)."""
     pin_cores: bool = True
     """Local backend: hold worker k to core k mod (the cores this process may use)."""
     backend: Literal["local", "ray"] = "local"

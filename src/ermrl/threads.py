@@ -1,7 +1,11 @@
-"""One compute thread per run unless the user says otherwise: set before JAX is imported.
+"""BLAS and Eigen on one thread unless the user says otherwise: set before JAX is imported.
 
-A run's arithmetic is many small matrix products; XLA's and BLAS's thread pools only hand them
-between cores, and a sweep runs one process per core. Stdlib only: imported before JAX.
+These flags do not bound XLA's own intra-op pool (the `tf_XLAEigen` threads that run the
+update's fused kernels): that pool has one thread per core the process may use when JAX starts.
+A lone free run on 2 cores computes on two of them (measured 2026-12-17: two such threads at
+72% each, and the run 55% faster than held to one core); a sweep worker is held to its own core
+before JAX starts, which is what makes it one compute thread (docs/performance.md). Stdlib
+only: imported before JAX.
 """
 
 from __future__ import annotations
