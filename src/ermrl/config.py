@@ -141,9 +141,9 @@ class AN2NConfig:
     noise_combine: Literal["add", "replace"] = "add"
     """'add': small + big noise in key states; 'replace': big noise alone."""
     sac_key_scale: float = checked(1.5, above(0))
-    """SAC: behaviour std multiplier in key states."""
+    """SAC: multiplier of the behaviour variance (or std: sac_scale_target) in key states."""
     sac_nonkey_scale: float = checked(0.5, above(0))
-    """SAC: behaviour std multiplier in non-key states."""
+    """SAC: multiplier of the behaviour variance (or std: sac_scale_target) in non-key states."""
     sac_scale_target: Literal["std", "variance"] = "variance"
     """SAC: scale the variance by c ('variance': the std by sqrt(c), the paper's words) or the
     std by c ('std', the default until 2026-12-17); docs/decisions.md says why."""
