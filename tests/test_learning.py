@@ -31,11 +31,13 @@ def test_pendulum(tmp_path, algo):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("replay", ["per", "lap", "pal", "ere", "cer"])
+@pytest.mark.parametrize("replay", ["per", "lap", "pal", "ere", "cer", "erm"])
 def test_pendulum_with_each_replay(tmp_path, replay):
-    """SAC learns Pendulum-v1 in 6000 steps with every replay baseline (spec section 10); 64x64
-    networks keep the five runs short (seed 0: -120 or better at 4000 steps with each)."""
-    cfg = RunConfig(algo="sac", env="Pendulum-v1", replay=replay, total_steps=6000,
+    """SAC learns Pendulum-v1 in 6000 steps with every replay baseline (spec section 10) and with
+    ERM (AN2N's exploration, the default gate and coefficients); 64x64 networks keep the runs
+    short (seed 0: -120 or better at 4000 steps with each)."""
+    explore = "an2n" if replay == "erm" else "gaussian"
+    cfg = RunConfig(algo="sac", env="Pendulum-v1", replay=replay, explore=explore, total_steps=6000,
                     warmup_steps=1000, eval_every=2000, eval_episodes=10, seed=0,
                     hidden_sizes=(64, 64), out=tmp_path / replay, progress=False)
     rows = list(csv.DictReader((loop.run(cfg) / "eval.csv").open()))

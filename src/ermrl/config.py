@@ -159,9 +159,10 @@ class AN2NConfig:
     """FIFO capacity of the dilemma memory, in states."""
     center: bool = False
     """Subtract a running observation mean before the cosine similarity."""
-    gate: Literal["threshold", "quantile"] = "quantile"
-    """Key if sim is in the top target_fraction of recent states ('quantile', the default chosen
-    by calibration, docs/an2n-calibration.md) or if sim >= tau_sim ('threshold', the spec's)."""
+    gate: Literal["threshold", "quantile"] = "threshold"
+    """Key if sim >= tau_sim ('threshold', the paper's "highly similar"; the default since
+    2026-12-17) or if sim is in the top target_fraction of recent states ('quantile', the default
+    until then, docs/an2n-calibration.md); docs/decisions.md says why."""
     tau_sim: float = checked(0.95, within(-1, 1))
     """Cosine-similarity threshold of the threshold gate."""
     quantile_window: int = checked(10_000, at_least(100))
