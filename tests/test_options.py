@@ -1,5 +1,7 @@
 """Several updates per step (updates_per_step) and the single-thread defaults of a plain run."""
 
+import contextlib
+import json
 import os
 import subprocess
 import sys
@@ -8,7 +10,7 @@ import pytest
 
 from ermrl import checkpoint, loop, results
 from ermrl.config import EREConfig
-from ermrl.threads import XLA_ONE_THREAD, single_thread_defaults
+from ermrl.threads import XLA_ONE_THREAD, claimed_core, single_thread_defaults
 from helpers import ermrl, snapshot, tiny
 from test_reliability import without_speed
 
@@ -82,6 +84,40 @@ def test_cpu_holds_the_run_to_a_core_and_a_bad_core_is_one_line(tmp_path):
     r = ermrl(*args, "--cpu", "one", "--out", str(tmp_path / "bad"))
     assert r.returncode == 2 and r.stderr.startswith("ermrl train: error:")
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="needs CPU affinity")
+def test_cpu_auto_takes_a_core_no_other_run_holds(tmp_path):
+    """`--cpu auto` claims a core by the lock file Ray tasks use (one per core, under TMPDIR):
+    the lowest free core, the next one while another run holds it, and the process's own
+    affinity where every core it may use is taken."""
+    cores = sorted(os.sched_getaffinity(0))
+    code = ("import os, sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
+            "print('cores', sorted(os.sched_getaffinity(0))); sys.exit(rc)")
+    args = ["train", "--algo", "td3", "--env", "Pendulum-v1", "--total-steps", "300",
+            "--warmup-steps", "200", "--eval-every", "300", "--eval-episodes", "1",
+            "--hidden-sizes", "16", "16", "--no-progress", "--cpu", "auto"]
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    locks = tmp_path / f"ermrl-cores-{os.getuid()}"
+
+    def train(name):
+        p = subprocess.run([sys.executable, "-c", code, *args, "--out", str(tmp_path / name)],
+                           capture_output=True, text=True, env=env)
+        assert p.returncode == 0, p.stderr
+        return p
+
+    assert f"cores [{cores[0]}]" in train("first").stdout
+    with claimed_core(locks) as held:
+        assert held == {cores[0]}
+        expected = f"cores [{cores[1]}]" if len(cores) > 1 else f"cores {cores}"
+        assert expected in train("second").stdout
+    with contextlib.ExitStack() as stack:
+        for _ in cores:
+            stack.enter_context(claimed_core(locks))
+        p = train("third")
+        assert f"cores {cores}" in p.stdout
+        assert "--cpu auto: every core this process may use is held" in p.stderr
+    assert json.loads((tmp_path / "first" / "config.json").read_text())["config"]["cpu"] == "auto"
 
 
 def test_one_list_of_algorithm_names():

@@ -229,7 +229,7 @@ def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="needs CPU affinity and two cores")
 def test_ray_tasks_claim_distinct_free_cores_and_give_them_back(tmp_path):
-    from ermrl.executors import claimed_core
+    from ermrl.threads import claimed_core
 
     cores = sorted(os.sched_getaffinity(0))
     with claimed_core(tmp_path) as a, claimed_core(tmp_path) as b:

@@ -50,9 +50,9 @@ def check_config(cfg: RunConfig) -> None:
     _check_cpu(c.cpu)
 
 
-def _check_cpu(cpu: int | None) -> None:
+def _check_cpu(cpu: int | str | None) -> None:
     """The one check that asks the machine: which cores this process may use."""
-    if cpu is None:
+    if cpu is None or cpu == "auto":
         return
     _check(hasattr(os, "sched_setaffinity"), "cpu", "needs Linux (sched_setaffinity); leave it "
            "unset here")

@@ -12,7 +12,7 @@ import io
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TypeVar
+from typing import Literal, TypeVar
 
 import tyro
 
@@ -108,8 +108,9 @@ class ResumeArgs:
 
     run_dir: tyro.conf.Positional[Path]
     """The run folder."""
-    cpu: int | None = None
-    """Hold the resumed run to this core (the result does not change)."""
+    cpu: int | Literal["auto"] | None = None
+    """Hold the resumed run to this core, or 'auto' (see train's --cpu; the result does not
+    change)."""
 
 
 def cmd_resume(args: Sequence[str]) -> int:

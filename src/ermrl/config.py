@@ -290,10 +290,11 @@ class RunConfig:
     """Also log to TensorBoard (needs the 'tensorboard' extra)."""
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
-    cpu: int | None = None
-    """Hold the run's process to this core (Linux). Unset: free, so that a lone run's XLA pool
-    computes on every core (docs/performance.md); a sweep holds each of its workers to a core of
-    its own."""
+    cpu: int | Literal["auto"] | None = None
+    """Hold the run's process to this core (Linux); 'auto': to a core no other ermrl run holds
+    (its affinity as it is if every core is taken), for runs started side by side by hand.
+    Unset: free, so that a lone run's XLA pool computes on every core (docs/performance.md); a
+    sweep holds each of its workers to a core of its own."""
     checkpoint_every: int = checked(50_000, Check(lambda v: v >= 0, "must be >= 0 (0 turns "
                                                   "periodic checkpoints off)"))
     """Write a checkpoint at the first episode boundary after every this many steps (and on

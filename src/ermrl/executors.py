@@ -8,7 +8,6 @@ on. No JAX here.
 
 from __future__ import annotations
 
-import contextlib
 import os
 import secrets
 import shutil
@@ -16,7 +15,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -24,7 +23,7 @@ from typing import Any
 from ermrl import results
 from ermrl.config import RunConfig, to_dict
 from ermrl.errors import ConfigError
-from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD
+from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, claimed_core
 
 WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
 
@@ -72,35 +71,6 @@ def slot_cores(workers: int) -> list[set[int]] | None:
         return None
     cores = sorted(os.sched_getaffinity(0))
     return [{cores[k % len(cores)]} for k in range(workers)]
-
-
-@contextlib.contextmanager
-def claimed_core(folder: Path | None = None) -> Iterator[set[int] | None]:
-    """A core of this node that no other ermrl task holds, for as long as the block runs. Ray
-    counts a task's CPUs but does not say which core is its own, and an unpinned run starts
-    XLA threads for every core it may use: tasks side by side would then share cores. One lock
-    file per core (flock, dropped by the kernel if the process dies); None where affinity is not
-    supported or every core is taken (the run then goes free rather than share a core)."""
-    if not hasattr(os, "sched_setaffinity"):
-        yield None
-        return
-    import fcntl
-
-    folder = folder or Path(tempfile.gettempdir()) / f"ermrl-cores-{os.getuid()}"
-    folder.mkdir(parents=True, exist_ok=True)
-    for core in sorted(os.sched_getaffinity(0)):
-        f = (folder / f"core-{core}.lock").open("a")
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:  # held by another task
-            f.close()
-            continue
-        try:
-            yield {core}
-        finally:
-            f.close()
-        return
-    yield None
 
 
 def start_worker(config: dict[str, Any], name: str, work: Path,

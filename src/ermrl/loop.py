@@ -6,7 +6,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import os
 import signal
 import threading
 from pathlib import Path
@@ -28,6 +27,7 @@ from ermrl.logwindow import LogWindow
 from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
 from ermrl.replay import make_replay
+from ermrl.threads import held_core
 from ermrl.types import Explorer, Replay, Sample, Transition
 
 log = logging.getLogger("ermrl")
@@ -327,15 +327,14 @@ def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
 
         return run_random(cfg)
     validate(cfg)
-    if cfg.cpu is not None:  # before JAX's backend starts its threads, which inherit it
-        os.sched_setaffinity(0, {cfg.cpu})
-    # The loop's numpy work is on tiny vectors: BLAS threads only spin and steal the core that
-    # XLA computes on (docs/benchmarks.md, cost of ERM + AN2N).
-    with threadpool_limits(limits=1, user_api="blas"):
+    # Affinity before JAX's backend starts its threads, which inherit it. The loop's numpy work
+    # is on tiny vectors: BLAS threads only spin and steal the core that XLA computes on
+    # (docs/benchmarks.md, cost of ERM + AN2N).
+    with held_core(cfg.cpu), threadpool_limits(limits=1, user_api="blas"):
         return _run(Run(cfg, resume, **parts))
 
 
-def resume(run_dir: Path, cpu: int | None = None) -> Path:
+def resume(run_dir: Path, cpu: int | str | None = None) -> Path:
     """Continue a stopped or killed run from its last checkpoint (`ermrl resume`), optionally
     held to another core than it had."""
     cfg = checkpoint.config_of(Path(run_dir))

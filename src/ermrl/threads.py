@@ -10,9 +10,12 @@ only: imported before JAX.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
-from collections.abc import MutableMapping
+import tempfile
+from collections.abc import Iterator, MutableMapping
+from pathlib import Path
 
 XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 BLAS_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -29,3 +32,51 @@ def single_thread_defaults(environ: MutableMapping[str, str] | None = None) -> b
     for k, v in BLAS_ONE_THREAD.items():
         env.setdefault(k, v)
     return True
+
+
+@contextlib.contextmanager
+def claimed_core(folder: Path | None = None) -> Iterator[set[int] | None]:
+    """A core of this node that no other ermrl task holds, for as long as the block runs (Ray
+    tasks and `--cpu auto`). Ray counts a task's CPUs but does not say which core is its own,
+    and an unpinned run starts XLA threads for every core it may use: runs side by side would
+    then share cores. One lock
+    file per core (flock, dropped by the kernel if the process dies); None where affinity is not
+    supported or every core is taken (the run then goes free rather than share a core)."""
+    if not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    import fcntl
+
+    folder = folder or Path(tempfile.gettempdir()) / f"ermrl-cores-{os.getuid()}"
+    folder.mkdir(parents=True, exist_ok=True)
+    for core in sorted(os.sched_getaffinity(0)):
+        f = (folder / f"core-{core}.lock").open("a")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:  # held by another task
+            f.close()
+            continue
+        try:
+            yield {core}
+        finally:
+            f.close()
+        return
+    yield None
+
+
+@contextlib.contextmanager
+def held_core(cpu: int | str | None) -> Iterator[None]:
+    """Hold this process to core `cpu`, to a claimed one ('auto'), or leave it free (None), for
+    as long as the block runs. Call it before JAX's backend starts: its threads inherit it."""
+    if cpu == "auto":
+        with claimed_core() as core:
+            if core is None:
+                print("ermrl: --cpu auto: every core this process may use is held by another ermrl run; "
+                      "leaving its affinity as it is", file=sys.stderr)
+            else:
+                os.sched_setaffinity(0, core)
+            yield
+        return
+    if cpu is not None:
+        os.sched_setaffinity(0, {int(cpu)})
+    yield
