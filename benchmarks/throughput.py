@@ -199,7 +199,7 @@ def repeated(argv: list[str], n: int) -> int:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (~5 minutes)")
+    p.add_argument("--quick", action="store_true", help="fewer, shorter blocks (3-5 minutes)")
     p.add_argument("--unpinned", action="store_true", help="leave the process free on every core")
     p.add_argument("--repeat", type=int, default=1,
                    help="run the whole benchmark this many times, each in a fresh process, and "
