@@ -161,6 +161,20 @@ def test_report_of_an_empty_folder_is_one_clear_error(tmp_path):
     assert not (tmp_path / "empty" / "report").exists()
 
 
+def test_a_folder_holding_one_run_twice_is_one_clear_error(tmp_path):
+    """Run folders are found at any depth: two copies of a run (a sweep's folder and an old
+    copy inside it) would be two rows of one cell, so the report refuses, writing nothing."""
+    from helpers import ermrl
+
+    root = tmp_path / "runs"
+    fake_run(root, "td3", "base", "Hopper-v5", 0, [0.0, 10.0])
+    fake_run(root / "old", "td3", "base", "Hopper-v5", 0, [0.0, 12.0])
+    r = ermrl("report", str(root), "--out", str(tmp_path / "report"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    assert f"'{root}' holds the same run twice" in r.stderr and "old" in r.stderr
+    assert not (tmp_path / "report").exists()
+
+
 def test_replay_baselines_are_rows_in_the_paper_order(tmp_path):
     root = tmp_path / "runs"
     for v in ("cer", "per", "base", "ere", "erm", "lap"):

@@ -175,6 +175,30 @@ def test_a_run_that_raises_is_reported_and_the_others_finish(tmp_path):
     assert not results.is_done(out / "random-custom_env_Exploding-s0")
 
 
+def test_a_worker_that_exits_0_without_a_finished_run_is_a_failure(tmp_path, monkeypatch):
+    """The pool judges a run by its folder, not by the exit code alone: a worker that exits 0
+    and leaves no DONE is retried, then reported failed (never counted done)."""
+    import subprocess
+    import sys
+
+    from ermrl import executors
+
+    def quiet_exit(config, name, work, cores=None):
+        work.mkdir(parents=True, exist_ok=True)
+        log = work / f"{name}.log"
+        log.write_text("")
+        return subprocess.Popen([sys.executable, "-c", "pass"]), log
+
+    monkeypatch.setattr(executors, "start_worker", quiet_exit)
+    grid = parse_grid({"algos": [], "envs": ["Pendulum-v1"], "random": True})
+    (cfg,) = expand(grid, tmp_path / "runs")
+    done, retried = [], []
+    (o,) = executors.execute_local([cfg], tmp_path / "runs", 1, 1, done.append, retried.append,
+                                   lambda running: None)
+    assert not o.ok and o.code == 1 and o.attempts == 2 and len(retried) == 1
+    assert "exited 0 but" in o.error and "holds no finished run" in o.error
+
+
 def test_ray_task_ships_files_back_when_the_node_cannot_see_the_folder(tmp_path):
     grid = parse_grid({"algos": [], "envs": ["Pendulum-v1"], "random": True,
                        "overrides": {"total_steps": 100, "eval_every": 100, "eval_episodes": 1}})

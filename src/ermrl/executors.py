@@ -85,10 +85,12 @@ def start_worker(config: dict[str, Any], name: str, work: Path,
     return proc, log
 
 
-def _outcome(name: str, rc: int, t0: float, log: Path) -> Outcome:
+def _outcome(name: str, rc: int, t0: float, log: Path, run_dir: Path) -> Outcome:
     error = "" if rc == 0 else (_last_line(log) or f"exit code {rc}")
     if rc < 0:
         error = f"killed by signal {-rc}"
+    elif rc == 0 and not results.is_done(run_dir):  # a success is judged by the folder
+        rc, error = 1, f"the worker exited 0 but '{run_dir}' holds no finished run"
     return Outcome(name, rc == 0, time.perf_counter() - t0, error, str(log), code=rc)
 
 
@@ -115,9 +117,9 @@ def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, 
                 if (rc := proc.poll()) is not None:
                     del running[name]
                     free.insert(0, slot)
-                    o = _outcome(name, rc, t0, log)
+                    o = _outcome(name, rc, t0, log, cfg.run_dir())
                     o.attempts = attempts[name]
-                    if not o.ok and retryable(rc) and attempts[name] <= retries:
+                    if not o.ok and retryable(o.code) and attempts[name] <= retries:
                         retry(o)
                         queue.insert(0, cfg)
                         continue
@@ -141,12 +143,12 @@ def ray_task(config: dict[str, Any], name: str, out: str, token: str) -> tuple[i
     if shared.is_file() and shared.read_text() == token:
         with claimed_core() as core:
             proc, log = start_worker(config, name, Path(out) / WORK, core)
-            o = _outcome(name, proc.wait(), t0, log)
+            o = _outcome(name, proc.wait(), t0, log, Path(config["out"]))
         return o.code, o.error, None
     with tempfile.TemporaryDirectory() as tmp, claimed_core() as core:
         run_dir = Path(tmp) / name
         proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK, core)
-        o = _outcome(name, proc.wait(), t0, log)
+        o = _outcome(name, proc.wait(), t0, log, run_dir)
         files = {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
                  if p.is_file()} if run_dir.is_dir() else {}
         files[f"../{WORK}/{name}.log"] = log.read_bytes()

@@ -93,6 +93,11 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
                           "'ermrl sweep' or 'ermrl train' first")
     df = pd.DataFrame(runs)
+    twice = df[(df.status != DAMAGED) & df.duplicated(["algo", "variant", "env", "seed"], keep=False)]
+    if len(twice):
+        a, b = twice.path.iloc[:2]
+        raise RunDirError(f"'{root}' holds the same run twice ('{a}' and '{b}'); report one "
+                          "folder of runs at a time, or move one of them away")
     df["label"] = [label(a, v) for a, v in zip(df.algo, df.variant)]
     variants = list(VARIANTS)  # base, the paper's method, then the baselines
     df["order"] = [(ALGO_ORDER.index(a) if a in ALGO_ORDER else 9,
