@@ -1,8 +1,17 @@
 import os
 
+import pytest
+
 from ermrl.threads import single_thread_defaults
 
 # One thread per test process keeps runs reproducible and CI's two cores shared fairly; the same
 # defaults `ermrl train` sets.
 single_thread_defaults()
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+
+
+@pytest.fixture(autouse=True)
+def own_core_locks(tmp_path_factory, monkeypatch):
+    """Each test claims and announces cores (executors, `--cpu auto`) in a lock folder of its own:
+    tests side by side (pytest -n 2), or a sweep of the user's, never take each other's cores."""
+    monkeypatch.setenv("ERMRL_CORE_LOCKS", str(tmp_path_factory.mktemp("core-locks")))

@@ -5,6 +5,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -88,21 +89,20 @@ def test_cpu_holds_the_run_to_a_core_and_a_bad_core_is_one_line(tmp_path):
 
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="needs CPU affinity")
 def test_cpu_auto_takes_a_core_no_other_run_holds(tmp_path):
-    """`--cpu auto` claims a core by the lock file Ray tasks use (one per core, under TMPDIR):
-    the lowest free core, the next one while another run holds it, and the process's own
-    affinity where every core it may use is taken."""
+    """`--cpu auto` claims a core by the lock files Ray tasks use (one per core; this test's own
+    folder, conftest.py): the lowest free core, the next one while another run holds it, and the
+    process's own affinity where every core it may use is taken."""
     cores = sorted(os.sched_getaffinity(0))
     code = ("import os, sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
             "print('cores', sorted(os.sched_getaffinity(0))); sys.exit(rc)")
     args = ["train", "--algo", "td3", "--env", "Pendulum-v1", "--total-steps", "300",
             "--warmup-steps", "200", "--eval-every", "300", "--eval-episodes", "1",
             "--hidden-sizes", "16", "16", "--no-progress", "--cpu", "auto"]
-    env = {**os.environ, "TMPDIR": str(tmp_path)}
-    locks = tmp_path / f"ermrl-cores-{os.getuid()}"
+    locks = Path(os.environ["ERMRL_CORE_LOCKS"])
 
     def train(name):
         p = subprocess.run([sys.executable, "-c", code, *args, "--out", str(tmp_path / name)],
-                           capture_output=True, text=True, env=env)
+                           capture_output=True, text=True)
         assert p.returncode == 0, p.stderr
         return p
 

@@ -199,6 +199,36 @@ def test_a_worker_that_exits_0_without_a_finished_run_is_a_failure(tmp_path, mon
     assert "exited 0 but" in o.error and "holds no finished run" in o.error
 
 
+@pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="needs CPU affinity")
+def test_the_pool_announces_its_cores_while_it_runs(tmp_path, monkeypatch):
+    """While a pool runs, the lock files of its slots' cores are held, so a `--cpu auto` run or
+    a Ray task on the same machine looks elsewhere; they are let go when it ends."""
+    import subprocess
+    import sys
+
+    from ermrl import executors
+    from ermrl.threads import try_lock_core
+
+    free_while_running = []
+
+    def probe(config, name, work, cores=None):
+        free_while_running.append([try_lock_core(c) is not None for c in sorted(cores)])
+        work.mkdir(parents=True, exist_ok=True)
+        (work / f"{name}.log").write_text("")
+        return subprocess.Popen([sys.executable, "-c", "pass"]), work / f"{name}.log"
+
+    monkeypatch.setattr(executors, "start_worker", probe)
+    grid = parse_grid({"algos": [], "envs": ["Pendulum-v1"], "random": True})
+    (cfg,) = expand(grid, tmp_path / "runs")
+    executors.execute_local([cfg], tmp_path / "runs", 1, 0, lambda o: None, lambda o: None,
+                            lambda running: None)
+    assert free_while_running == [[False]]
+    core = min(os.sched_getaffinity(0))
+    f = try_lock_core(core)
+    assert f is not None
+    f.close()
+
+
 def test_ray_task_ships_files_back_when_the_node_cannot_see_the_folder(tmp_path):
     grid = parse_grid({"algos": [], "envs": ["Pendulum-v1"], "random": True,
                        "overrides": {"total_steps": 100, "eval_every": 100, "eval_episodes": 1}})

@@ -23,7 +23,7 @@ from typing import Any
 from ermrl import results
 from ermrl.config import RunConfig, to_dict
 from ermrl.errors import ConfigError
-from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, claimed_core
+from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, claimed_core
 
 WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
 
@@ -104,33 +104,35 @@ def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, 
     queue, running, outcomes = list(cfgs), {}, []
     attempts = dict.fromkeys((c.name for c in cfgs), 0)
     cores, free = slot_cores(workers) if pin else None, list(range(workers))
-    try:
-        while queue or running:
-            while queue and len(running) < workers:
-                cfg, slot = queue.pop(0), free.pop(0)
-                attempts[cfg.name] += 1
-                proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK,
-                                         None if cores is None else cores[slot])
-                running[cfg.name] = (proc, log, time.perf_counter(), cfg, slot)
-            time.sleep(0.25)
-            for name, (proc, log, t0, cfg, slot) in list(running.items()):
-                if (rc := proc.poll()) is not None:
-                    del running[name]
-                    free.insert(0, slot)
-                    o = _outcome(name, rc, t0, log, cfg.run_dir())
-                    o.attempts = attempts[name]
-                    if not o.ok and retryable(o.code) and attempts[name] <= retries:
-                        retry(o)
-                        queue.insert(0, cfg)
-                        continue
-                    outcomes.append(o)
-                    done(o)
-            tick([job[3] for job in running.values()])
-    finally:  # interrupted: stop the children rather than orphan them
-        for proc, *_ in running.values():
-            proc.terminate()
-        for proc, *_ in running.values():
-            proc.wait()
+    # The pool's cores are announced (their lock files held) for `--cpu auto` runs and Ray tasks.
+    with announced_cores(set().union(*cores) if cores else ()):
+        try:
+            while queue or running:
+                while queue and len(running) < workers:
+                    cfg, slot = queue.pop(0), free.pop(0)
+                    attempts[cfg.name] += 1
+                    proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK,
+                                             None if cores is None else cores[slot])
+                    running[cfg.name] = (proc, log, time.perf_counter(), cfg, slot)
+                time.sleep(0.25)
+                for name, (proc, log, t0, cfg, slot) in list(running.items()):
+                    if (rc := proc.poll()) is not None:
+                        del running[name]
+                        free.insert(0, slot)
+                        o = _outcome(name, rc, t0, log, cfg.run_dir())
+                        o.attempts = attempts[name]
+                        if not o.ok and retryable(o.code) and attempts[name] <= retries:
+                            retry(o)
+                            queue.insert(0, cfg)
+                            continue
+                        outcomes.append(o)
+                        done(o)
+                tick([job[3] for job in running.values()])
+        finally:  # interrupted: stop the children rather than orphan them
+            for proc, *_ in running.values():
+                proc.terminate()
+            for proc, *_ in running.values():
+                proc.wait()
     return outcomes
 
 

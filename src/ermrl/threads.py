@@ -14,8 +14,9 @@ import contextlib
 import os
 import sys
 import tempfile
-from collections.abc import Iterator, MutableMapping
+from collections.abc import Iterable, Iterator, MutableMapping
 from pathlib import Path
+from typing import IO
 
 XLA_ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 BLAS_ONE_THREAD = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -34,34 +35,54 @@ def single_thread_defaults(environ: MutableMapping[str, str] | None = None) -> b
     return True
 
 
+def try_lock_core(core: int, folder: Path | None = None) -> IO[str] | None:
+    """The lock file of `core`, now held by this process (close it to let go), or None if another
+    ermrl process holds it. One file per core, in $ERMRL_CORE_LOCKS or under TMPDIR; flock, so
+    the kernel drops it when the holder dies."""
+    import fcntl
+
+    folder = folder or Path(os.environ.get("ERMRL_CORE_LOCKS")
+                            or Path(tempfile.gettempdir()) / f"ermrl-cores-{os.getuid()}")
+    folder.mkdir(parents=True, exist_ok=True)
+    f = (folder / f"core-{core}.lock").open("a")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.close()
+        return None
+    return f
+
+
 @contextlib.contextmanager
 def claimed_core(folder: Path | None = None) -> Iterator[set[int] | None]:
-    """A core of this node that no other ermrl task holds, for as long as the block runs (Ray
+    """A core of this node that no other ermrl process holds, for as long as the block runs (Ray
     tasks and `--cpu auto`). Ray counts a task's CPUs but does not say which core is its own,
     and an unpinned run starts XLA threads for every core it may use: runs side by side would
-    then share cores. One lock
-    file per core (flock, dropped by the kernel if the process dies); None where affinity is not
-    supported or every core is taken (the run then goes free rather than share a core)."""
+    then share cores. None where affinity is not supported or every core is taken (the run
+    then goes free rather than share a core)."""
     if not hasattr(os, "sched_setaffinity"):
         yield None
         return
-    import fcntl
-
-    folder = folder or Path(tempfile.gettempdir()) / f"ermrl-cores-{os.getuid()}"
-    folder.mkdir(parents=True, exist_ok=True)
     for core in sorted(os.sched_getaffinity(0)):
-        f = (folder / f"core-{core}.lock").open("a")
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:  # held by another task
-            f.close()
-            continue
-        try:
-            yield {core}
-        finally:
-            f.close()
-        return
+        if (f := try_lock_core(core, folder)) is not None:
+            try:
+                yield {core}
+            finally:
+                f.close()
+            return
     yield None
+
+
+@contextlib.contextmanager
+def announced_cores(cores: Iterable[int], folder: Path | None = None) -> Iterator[None]:
+    """Hold the lock files of the cores this process places runs on (a pool's slots, `--cpu N`)
+    where no one else holds them, so that `--cpu auto` runs and Ray tasks look elsewhere."""
+    with contextlib.ExitStack() as stack:
+        if hasattr(os, "sched_setaffinity"):
+            for core in sorted(set(cores)):
+                if (f := try_lock_core(core, folder)) is not None:
+                    stack.callback(f.close)
+        yield
 
 
 @contextlib.contextmanager
@@ -77,6 +98,9 @@ def held_core(cpu: int | str | None) -> Iterator[None]:
                 os.sched_setaffinity(0, core)
             yield
         return
-    if cpu is not None:
+    if cpu is None:
+        yield
+        return
+    with announced_cores({int(cpu)}):
         os.sched_setaffinity(0, {int(cpu)})
-    yield
+        yield
