@@ -4,7 +4,8 @@ one run.
 On HalfCheetah-v5 with the paper's hyperparameters (2x256, batch 100, lr 1e-3, one update per env
 step), one compute thread each, after a warm-up: env steps per second (env step + action + update)
 of SB3, sbx and ermrl for SAC, TD3 and DDPG; of ermrl with --erm against ermrl uniform (dilemma
-memory of 25,000 rows); the time of one SAC update against its matrix products alone (the floor);
+memory of 25,000 rows); the time of one SAC (and DDPG) update against its matrix products alone
+(the floor);
 and ermrl SAC with every thread of the process held to one core against free (pinning_gain > 1:
 pinned is faster). Blocks of steps alternate between the contenders so machine noise hits all
 alike. By default the whole process is held to one core (as a sweep worker is); --unpinned leaves
@@ -16,7 +17,7 @@ it free.
 
 Needs the bench extra (Stable-Baselines3, sbx-rl, torch==2.13.0 CPU). Last line:
 RESULT sac_vs_sb3=.. sac_vs_sbx=.. td3_vs_sb3=.. td3_vs_sbx=.. ddpg_vs_sb3=.. ddpg_vs_sbx=..
-       erm_overhead=.. floor_sac=.. pinning_gain=.. pinned=0|1
+       erm_overhead=.. floor_sac=.. floor_ddpg=.. pinning_gain=.. pinned=0|1
 (with --repeat N: the medians over the N processes, after a line with the ratios' ranges)
 """
 
@@ -118,8 +119,9 @@ def race(runners: dict, blocks: int, block_steps: int) -> dict[str, float]:
     return {k: blocks * block_steps / s for k, s in secs.items()}
 
 
-def sac_floor(repeats: int) -> tuple[float, float]:
-    """(ms of one ermrl SAC update, ms of the same update's matrix products alone).
+def update_floor(algo: str, repeats: int) -> tuple[float, float]:
+    """(ms of one ermrl update of `algo`, ms of the same update's matrix products alone), for
+    SAC and DDPG (TD3's actor moves every other update, so its floor is not one call's).
 
     The update is the loop's call (Agent.train_step: the state donated, the next action's
     behaviour computed with it); the floor counts the update's matrix products only."""
@@ -127,27 +129,29 @@ def sac_floor(repeats: int) -> tuple[float, float]:
     import jax.numpy as jnp
     import numpy as np
 
-    from ermrl.algos import sac
+    from ermrl.algos import make_agent
     from ermrl.config import RunConfig
     from ermrl.types import Batch
 
     B, d, a, h = 100, 17, 6, 256
-    agent = sac.make(RunConfig(algo="sac"), d, a)
+    agent = make_agent(RunConfig(algo=algo), d, a)
     state = agent.init(jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
     batch = Batch(*(x.astype(np.float32) for x in (
         rng.standard_normal((B, d)), rng.uniform(-1, 1, (B, a)), rng.standard_normal(B),
         rng.standard_normal((B, d)), np.zeros(B))))
-    # The matmuls of one update: actor 17-256-256-12, critics 23-256-256-1 (two of them).
-    fwd_actor = [(B, d, h), (B, h, h), (B, h, 2 * a)]
+    # SAC: actor 17-256-256-12 (mean and log std), two critics 23-256-256-1; DDPG: actor
+    # 17-256-256-6, one critic.
+    critics, out = (2, 2 * a) if algo == "sac" else (1, a)
+    fwd_actor = [(B, d, h), (B, h, h), (B, h, out)]
     fwd_critic = [(B, d + a, h), (B, h, h), (B, h, 1)]
     bwd = lambda layers, dx_first: (  # noqa: E731
         [(k, m, n) for m, k, n in layers]  # dW = x^T @ dy
         + [(m, n, k) for i, (m, k, n) in enumerate(layers) if i > 0 or dx_first])  # dx = dy @ W^T
-    shapes = (fwd_actor + 2 * fwd_critic  # target: actor on s', two target critics
-              + 2 * fwd_critic + 2 * bwd(fwd_critic, False)  # critic step
-              + fwd_actor + 2 * fwd_critic  # actor step forward
-              + 2 * [(m, n, k) for m, k, n in fwd_critic] + bwd(fwd_actor, False))  # backward
+    shapes = (fwd_actor + critics * fwd_critic  # target: actor on s', the target critics
+              + critics * fwd_critic + critics * bwd(fwd_critic, False)  # critic step
+              + fwd_actor + critics * fwd_critic  # actor step forward
+              + critics * [(m, n, k) for m, k, n in fwd_critic] + bwd(fwd_actor, False))  # backward
     mats = [(jnp.ones((m, k)), jnp.ones((k, n))) for m, k, n in shapes]
 
     @jax.jit
@@ -234,7 +238,7 @@ def main() -> int:
                 if isinstance(r, ErmrlRunner):
                     r.run.close()
     set_all_threads(all_cores if a.unpinned else one)
-    update_ms, floor_ms = sac_floor(3 if a.quick else 7)
+    floors = {algo: update_floor(algo, 3 if a.quick else 7) for algo in ("sac", "ddpg")}
     where = "free on all cores" if a.unpinned else f"held to core {min(one)}"
     print(f"HalfCheetah-v5, 2x256, batch 100, one compute thread, {where}; {blocks} x "
           f"{block_steps} steps each")
@@ -244,10 +248,11 @@ def main() -> int:
         erm = f"{sps['ermrl_erm']:>11.0f}" if "ermrl_erm" in sps else f"{'':>11}"
         print(f"{algo:>5} | {sps['sb3']:>6.0f} | {sps['sbx']:>6.0f} | {sps['ermrl']:>6.0f} | "
               f"{sps['ermrl'] / sps['sb3']:>5.2f}x | {sps['ermrl'] / sps['sbx']:>5.2f}x | {erm}")
-    print(f"SAC update {update_ms:.2f} ms, its matrix products alone {floor_ms:.2f} ms "
-          f"({update_ms / floor_ms:.2f}x the floor); ermrl SAC pinned / free: "
-          f"{ratios['pinning_gain']:.3f}")
-    ratios["floor_sac"] = update_ms / floor_ms
+    for algo, (update_ms, floor_ms) in floors.items():
+        print(f"{algo.upper()} update {update_ms:.2f} ms, its matrix products alone "
+              f"{floor_ms:.2f} ms ({update_ms / floor_ms:.2f}x the floor)")
+        ratios[f"floor_{algo}"] = update_ms / floor_ms
+    print(f"ermrl SAC pinned / free: {ratios['pinning_gain']:.3f}")
     print("RESULT " + " ".join(f"{k}={v:.3f}" if k in ("erm_overhead", "pinning_gain")
                                else f"{k}={v:.2f}" for k, v in ratios.items())
           + f" pinned={int(not a.unpinned)}")
