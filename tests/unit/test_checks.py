@@ -27,7 +27,8 @@ def numeric_fields(obj, prefix=""):
         v = getattr(obj, f.name)
         if dataclasses.is_dataclass(v):
             yield from numeric_fields(v, f"{prefix}{f.name}.")
-        elif f.type in ("int", "float", "int | None", "float | None", "tuple[int, ...]"):
+        elif f.type in ("int", "float", "int | None", "float | None", "tuple[int, ...]",
+                        "int | Literal['auto'] | None"):
             yield prefix + f.name, f
 
 
