@@ -66,15 +66,19 @@ def test_ermrl_train_sets_one_thread_before_jax(given, expected):
     assert p.stdout.strip() == expected, p.stderr
 
 
+# `ermrl train ...` in a child process that then prints the cores it was held to.
+PRINT_CORES = ("import os, sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
+               "print('cores', sorted(os.sched_getaffinity(0))); sys.exit(rc)")
+TINY_TRAIN = ["train", "--algo", "td3", "--env", "Pendulum-v1", "--total-steps", "300",
+              "--warmup-steps", "200", "--eval-every", "300", "--eval-episodes", "1",
+              "--hidden-sizes", "16", "16", "--no-progress"]
+
+
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity"), reason="needs CPU affinity")
 def test_cpu_holds_the_run_to_a_core_and_a_bad_core_is_one_line(tmp_path):
     core = max(os.sched_getaffinity(0))
-    code = ("import os, sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
-            "print('cores', sorted(os.sched_getaffinity(0))); sys.exit(rc)")
-    args = ["train", "--algo", "td3", "--env", "Pendulum-v1", "--total-steps", "300",
-            "--warmup-steps", "200", "--eval-every", "300", "--eval-episodes", "1",
-            "--hidden-sizes", "16", "16", "--no-progress"]
-    p = subprocess.run([sys.executable, "-c", code, *args, "--cpu", str(core), "--out",
+    args = TINY_TRAIN
+    p = subprocess.run([sys.executable, "-c", PRINT_CORES, *args, "--cpu", str(core), "--out",
                         str(tmp_path / "ok")], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert f"cores [{core}]" in p.stdout
@@ -93,15 +97,11 @@ def test_cpu_auto_takes_a_core_no_other_run_holds(tmp_path):
     folder, conftest.py): the lowest free core, the next one while another run holds it, and the
     process's own affinity where every core it may use is taken."""
     cores = sorted(os.sched_getaffinity(0))
-    code = ("import os, sys; from ermrl.cli import main; rc = main(sys.argv[1:]); "
-            "print('cores', sorted(os.sched_getaffinity(0))); sys.exit(rc)")
-    args = ["train", "--algo", "td3", "--env", "Pendulum-v1", "--total-steps", "300",
-            "--warmup-steps", "200", "--eval-every", "300", "--eval-episodes", "1",
-            "--hidden-sizes", "16", "16", "--no-progress", "--cpu", "auto"]
+    args = [*TINY_TRAIN, "--cpu", "auto"]
     locks = Path(os.environ["ERMRL_CORE_LOCKS"])
 
     def train(name):
-        p = subprocess.run([sys.executable, "-c", code, *args, "--out", str(tmp_path / name)],
+        p = subprocess.run([sys.executable, "-c", PRINT_CORES, *args, "--out", str(tmp_path / name)],
                            capture_output=True, text=True)
         assert p.returncode == 0, p.stderr
         return p

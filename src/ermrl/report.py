@@ -93,9 +93,10 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
                           "'ermrl sweep' or 'ermrl train' first")
     df = pd.DataFrame(runs)
-    twice = df[(df.status != DAMAGED) & df.duplicated(["algo", "variant", "env", "seed"], keep=False)]
-    if len(twice):
-        a, b = twice.path.iloc[:2]
+    same = ["algo", "variant", "env", "seed"]
+    twice = df[(df.status != DAMAGED) & df.duplicated(same, keep=False)]
+    if len(twice):  # name two copies of one run, not the first copies of two runs
+        a, b = twice.sort_values(same, kind="stable").path.iloc[:2]
         raise RunDirError(f"'{root}' holds the same run twice ('{a}' and '{b}'); report one "
                           "folder of runs at a time, or move one of them away")
     df["label"] = [label(a, v) for a, v in zip(df.algo, df.variant)]
