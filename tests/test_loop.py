@@ -2,12 +2,24 @@
 ERM end to end on Hopper, and determinism (11.4)."""
 
 import csv
+import dataclasses
 
 import numpy as np
 import pytest
 
 from ermrl import loop, results
-from ermrl.config import AN2NConfig
+from ermrl.config import (
+    SETTINGS_GROUPS,
+    AN2NConfig,
+    CERConfig,
+    EREConfig,
+    ERMConfig,
+    LAPConfig,
+    PERConfig,
+    SACConfig,
+    TD3Config,
+    to_dict,
+)
 from ermrl.explore import AN2N, make_explorer
 from ermrl.replay import DualReplay, make_replay
 from helpers import tiny
@@ -87,6 +99,39 @@ def test_same_seed_gives_identical_results(tmp_path, algo, extra):
     assert [[r[c] for c in cols] for r in ta] == [[r[c] for c in cols] for r in tb]
     c = loop.run(tiny(tmp_path / "c", **{**kw, "seed": 8}))
     assert (a / "eval.csv").read_bytes() != (c / "eval.csv").read_bytes()
+
+
+# Every settings group away from its defaults (valid values, each used by some run).
+OTHER_GROUPS = dict(
+    td3=TD3Config(target_noise=0.3, noise_clip=0.3, policy_delay=3),
+    sac=SACConfig(alpha=0.05, init_alpha=0.5, log_std_min=-5.0, log_std_max=1.0),
+    erm=ERMConfig(within_buffer="uniform", prt_start=0.3, prt_end=0.1, k_t_coef=10.0),
+    an2n=AN2NConfig(n_small=0.1, n_big=0.2, gate="threshold", sac_scale_target="std"),
+    per=PERConfig(alpha=0.3, beta0=0.2), lap=LAPConfig(alpha=0.2, min_priority=0.5),
+    ere=EREConfig(eta0=0.99, mode="per_step", c_min=100), cer=CERConfig(base="linear"))
+
+
+@pytest.mark.parametrize("kw", [dict(algo="sac", replay="erm", explore="an2n"),
+                                dict(algo="ddpg", replay="cer", cer=CERConfig(base="per")),
+                                dict(algo="td3", replay="lap"), dict(algo="random")],
+                         ids=["sac-erm", "ddpg-cer-per", "td3-lap", "random"])
+def test_settings_groups_a_run_does_not_read_do_not_change_it(tmp_path, kw):
+    """groups_read is what lets a sweep skip a finished run after an unrelated default changed
+    (an2n's gate for a plain SAC run): it must not leave out a group the run reads."""
+    cfg = tiny(tmp_path / "a", env="Pendulum-v1", total_steps=500, **kw)
+    unread = set(SETTINGS_GROUPS) - cfg.groups_read
+    assert unread and cfg.groups_read <= set(SETTINGS_GROUPS)
+    other = dataclasses.replace(cfg, out=tmp_path / "b", **{g: OTHER_GROUPS[g] for g in unread})
+    assert results.comparable(to_dict(other)) == results.comparable(to_dict(cfg))
+    a, b = loop.run(cfg), loop.run(other)
+    assert (a / "eval.csv").read_bytes() == (b / "eval.csv").read_bytes()
+    if kw["algo"] != "random":
+        cols = [c for c in read(a / "train.csv")[0] if c != "steps_per_sec"]
+        ta, tb = read(a / "train.csv"), read(b / "train.csv")
+        assert [[r[c] for c in cols] for r in ta] == [[r[c] for c in cols] for r in tb]
+    read_one = dataclasses.replace(cfg, **{g: OTHER_GROUPS[g] for g in cfg.groups_read})
+    if cfg.groups_read:  # and a group it reads does count
+        assert results.comparable(to_dict(read_one)) != results.comparable(to_dict(cfg))
 
 
 def test_truncation_stores_final_observation_and_bootstraps(tmp_path):

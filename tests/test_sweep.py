@@ -79,6 +79,7 @@ def test_replay_baselines_are_variants_with_their_settings(tmp_path):
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"lr_actor": 1}},
      "unknown setting 'lr_actor'"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"seed": 1}}, "may not set seed"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"cpu": 1}}, "may not set cpu"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"total_steps": -5}},
      "--total-steps must be a positive integer"),
     ({"algos": ["td3"], "envs": ["NoSuchEnv-v0"]}, "unknown env 'NoSuchEnv-v0'"),
@@ -118,6 +119,9 @@ def test_plan_skips_done_restarts_unfinished_refuses_others(tmp_path):
     changed = expand(apply_settings(grid, ["total_steps=800"]), tmp_path)
     with pytest.raises(RunDirError, match=r"holds a run with other settings \(total_steps\)"):
         plan(changed)
+    # a default the run never reads (AN2N's gate, for plain TD3) changed since: still done
+    unread = expand(apply_settings(grid, ["an2n.gate=quantile", "sac.init_alpha=0.5"]), tmp_path)
+    assert [c.name for c in plan(unread[:2]).done] == [cfgs[0].name]
 
 
 def test_sweep_then_report_end_to_end_with_two_workers(tmp_path):
@@ -261,9 +265,13 @@ def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
     import re
 
     from ermrl.executors import slot_cores
+    from ermrl.threads import try_lock_core
 
     cores = sorted(os.sched_getaffinity(0))
     assert slot_cores(len(cores) + 1) == [{c} for c in cores] + [{cores[0]}]
+    held = try_lock_core(cores[0])  # another sweep's first worker: this pool starts elsewhere
+    assert slot_cores(len(cores)) == [{c} for c in cores[1:]] + [{cores[0]}]
+    held.close()
     grid = write_grid(tmp_path / "grid.toml", algos=[], envs=["Pendulum-v1"], seeds=[0, 1],
                       random=True, overrides={"total_steps": 200, "eval_every": 100,
                                               "eval_episodes": 1})

@@ -63,6 +63,7 @@ BAD = [
      "[variants.fast]: unknown setting 'speed'"),
     ('[variants.fast]\nreplay = "erm"', "[variants.fast] needs explore"),
     ('[variants.fast]\nreplay = "erm"\nexplore = "an2n"\nseed = 3', "[variants.fast] may not set seed"),
+    ('[variants.erm]\ncpu = "auto"', "[variants.erm] may not set cpu"),
     ('[variants.fast]\nreplay = "erm"\nexplore = "an2n"\nan2n.tau_sim = 3.0',
      "[variants.fast] does not make a valid config: --an2n.tau-sim must be in [-1, 1]"),
     ('[variants.fast]\nreplay = "erm"\nexplore = "gaussian"',

@@ -18,6 +18,7 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 # algos.REGISTRY must hold a learner of each (a test checks).
 Algo = Literal["ddpg", "td3", "sac", "random"]
 RANDOM = "random"  # the paper's Random row: evaluation of the uniform random policy, no learner
+SETTINGS_GROUPS = ("td3", "sac", "erm", "an2n", "per", "lap", "ere", "cer")  # RunConfig's nested ones
 LEARNERS: tuple[str, ...] = tuple(a for a in get_args(Algo) if a != RANDOM)
 ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
 ExploreKind = Literal["gaussian", "an2n"]
@@ -159,10 +160,10 @@ class AN2NConfig:
     """FIFO capacity of the dilemma memory, in states."""
     center: bool = False
     """Subtract a running observation mean before the cosine similarity."""
-    gate: Literal["threshold", "quantile"] = "threshold"
-    """Key if sim >= tau_sim ('threshold', the paper's "highly similar"; the default since
-    2026-12-17) or if sim is in the top target_fraction of recent states ('quantile', the default
-    until then, docs/an2n-calibration.md); docs/decisions.md says why."""
+    gate: Literal["threshold", "quantile"] = "quantile"
+    """Key if sim is in the top target_fraction of recent states ('quantile', the default: with
+    SAC's variance reading it kept ahead of the threshold in the ablation) or if sim >= tau_sim
+    ('threshold', the paper's "highly similar" with the spec's number); docs/decisions.md."""
     tau_sim: float = checked(0.95, within(-1, 1))
     """Cosine-similarity threshold of the threshold gate."""
     quantile_window: int = checked(10_000, at_least(100))
@@ -324,6 +325,25 @@ class RunConfig:
     def updates_per_episode(self) -> bool:
         """ERE's paper mode: the updates of an episode all run when it ends."""
         return self.replay == "ere" and self.ere.mode == "episodic"
+
+    @property
+    def groups_read(self) -> frozenset[str]:
+        """The settings groups (td3, sac, erm, ...) this run's numbers depend on. The others are
+        recorded in config.json but compared nowhere, so a run made before one of their defaults
+        changed still counts as the same run (a sweep's skip, a resume's check)."""
+        if self.algo == RANDOM:
+            return frozenset()
+        g = {self.algo} & {"td3", "sac"}
+        if self.replay == "erm" or self.explore == "an2n":
+            g.add("erm")  # AN2N's key schedule (prt_start, prt_end) lives in erm
+        if self.explore == "an2n":
+            g.add("an2n")
+        if self.replay == "per" or (self.replay == "cer" and self.cer.base == "per"):
+            g.add("per")
+        if self.replay in ("lap", "pal"):
+            g.add("lap")
+        g |= {self.replay} & {"ere", "cer"}
+        return frozenset(g)
 
     @property
     def variant(self) -> str:

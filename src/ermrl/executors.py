@@ -1,9 +1,9 @@
 """Where a sweep's runs execute: a local pool of worker processes (default) or Ray tasks.
 
 Either way each run is one `python -m ermrl.worker` process held to one core of its own (the pool
-places worker k on core k; a Ray task claims a free core of its node), writing the usual run
-folder. A run that fails is reported with the last line it printed and the others go
-on. No JAX here.
+places worker k on the k-th core that no other ermrl process holds; a Ray task claims a free
+core of its node), writing the usual run folder. A run that fails is reported with the last line
+it printed and the others go on. No JAX here.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 from ermrl import results
 from ermrl.config import RunConfig, to_dict
 from ermrl.errors import ConfigError
-from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, claimed_core
+from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, claimed_core, core_is_free
 
 WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
 
@@ -65,11 +65,12 @@ def _last_line(log: Path) -> str:
 
 def slot_cores(workers: int) -> list[set[int]] | None:
     """The cores of each pool slot: slot k gets core k mod n of the n cores this process may use,
-    so that runs side by side never share one (benchmarks/sweep_scaling.py measures the gain).
+    so that runs side by side never share one (benchmarks/sweep_scaling.py measures the gain),
+    the cores that another ermrl process holds (a second sweep, a `--cpu` run) counted last.
     None where affinity is not supported."""
     if not hasattr(os, "sched_setaffinity"):
         return None
-    cores = sorted(os.sched_getaffinity(0))
+    cores = sorted(os.sched_getaffinity(0), key=lambda c: (not core_is_free(c), c))
     return [{cores[k % len(cores)]} for k in range(workers)]
 
 

@@ -31,6 +31,9 @@ def check_shapes(raw: dict[str, Any], where: str) -> None:
 
 # Keys a variant table may not set: they are the grid's axes or the run's identity.
 IDENTITY = ("algo", "env", "seed", "out", "variant_name", "overwrite")
+# A sweep places each worker on a core itself: `cpu = 3` for every run would put them all on one.
+NO_CPU = ("may not set cpu: a sweep holds each worker to a core of its own (--no-pin-cores "
+          "leaves them free)")
 
 
 def custom_variants(tables: dict[str, Any], where: str) -> dict[str, dict[str, Any]]:
@@ -44,6 +47,8 @@ def custom_variants(tables: dict[str, Any], where: str) -> dict[str, dict[str, A
         if bad := sorted(set(IDENTITY) & set(table)):
             raise ConfigError(f"{at} may not set {', '.join(bad)}: use the grid's algos, envs "
                               "and seeds")
+        if "cpu" in table:
+            raise ConfigError(f"{at} {NO_CPU}")
         if name in VARIANTS:  # may pin settings (the method's written out), not change its pair
             pair = (table.get("replay", VARIANTS[name][0]), table.get("explore", VARIANTS[name][1]))
             if pair != VARIANTS[name]:

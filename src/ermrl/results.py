@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ermrl.atomic import write_bytes_atomic
-from ermrl.config import from_dict, to_dict
+from ermrl.config import SETTINGS_GROUPS, from_dict, to_dict
 from ermrl.errors import RunDirError
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
@@ -41,9 +41,12 @@ PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every
 
 def comparable(config: dict[str, Any]) -> dict[str, Any]:
     """The fields that decide a run's numbers. A config written before a settings group existed
-    gets that group's defaults, which is what it ran with."""
+    gets that group's defaults, which is what it ran with; the groups the run does not read
+    (RunConfig.groups_read: SAC's for a TD3 run, AN2N's for plain replay) are left out."""
     with contextlib.suppress(TypeError, ValueError):  # else compared as written
-        config = to_dict(from_dict(config))
+        cfg = from_dict(config)
+        config = {k: v for k, v in to_dict(cfg).items()
+                  if k not in SETTINGS_GROUPS or k in cfg.groups_read}
     return {k: v for k, v in config.items() if k not in PRESENTATION}
 PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
 

@@ -25,7 +25,7 @@ from typing import Any, Literal
 from ermrl import results
 from ermrl.config import LEARNERS, VARIANTS, RunConfig, from_dict, to_dict, validate
 from ermrl.errors import ConfigError, RunDirError
-from ermrl.grids import IDENTITY, check_shapes, custom_variants
+from ermrl.grids import IDENTITY, NO_CPU, check_shapes, custom_variants
 
 PRESETS = ("quick", "paper")
 
@@ -133,6 +133,8 @@ def expand(grid: Grid, out: Path) -> list[RunConfig]:
     if forbidden := sorted({*IDENTITY, "replay", "explore"} & set(grid.overrides)):
         raise ConfigError(f"the grid's overrides may not set {', '.join(forbidden)}: "
                           "use algos, envs, seeds and variants")
+    if "cpu" in grid.overrides:
+        raise ConfigError(f"the grid's overrides (or --set) {NO_CPU}")
     base = _merge(to_dict(RunConfig()), grid.overrides, "the grid's [overrides]")
     per_variant = {"random": (base, "the grid's [overrides]")}
     for v in grid.variants:
@@ -249,7 +251,8 @@ class SweepArgs:
     workers: int = os.cpu_count() or 1
     """Runs at a time (local backend); each run is held to a core of its own (--pin-cores)."""
     pin_cores: bool = True
-    """Local backend: hold worker k to core k mod (the cores this process may use)."""
+    """Local backend: hold worker k to core k mod (the cores this process may use, those other
+    ermrl processes hold last)."""
     backend: Literal["local", "ray"] = "local"
     """'local': a pool of worker processes here; 'ray': one Ray task per run."""
     address: str | None = None

@@ -53,6 +53,14 @@ def try_lock_core(core: int, folder: Path | None = None) -> IO[str] | None:
     return f
 
 
+def core_is_free(core: int, folder: Path | None = None) -> bool:
+    """Whether no other ermrl process holds `core`'s lock file now (a probe: it is let go)."""
+    if (f := try_lock_core(core, folder)) is None:
+        return False
+    f.close()
+    return True
+
+
 @contextlib.contextmanager
 def claimed_core(folder: Path | None = None) -> Iterator[set[int] | None]:
     """A core of this node that no other ermrl process holds, for as long as the block runs (Ray

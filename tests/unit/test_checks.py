@@ -8,6 +8,7 @@ import pytest
 
 from ermrl.checks import check_config
 from ermrl.config import (
+    SETTINGS_GROUPS,
     AN2NConfig,
     EREConfig,
     RunConfig,
@@ -37,6 +38,12 @@ def test_every_numeric_field_has_a_check_or_is_named_free():
     unchecked = {n for n, f in fields.items() if "check" not in f.metadata}
     assert unchecked == FREE
     assert len(fields) - len(FREE) >= 40  # the walk really reached the nested groups
+
+
+def test_settings_groups_are_runconfigs_nested_groups():
+    nested = [f.name for f in dataclasses.fields(RunConfig)
+              if dataclasses.is_dataclass(getattr(RunConfig(), f.name))]
+    assert tuple(nested) == SETTINGS_GROUPS
 
 
 def test_defaults_pass_their_own_checks():
