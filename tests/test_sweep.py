@@ -321,3 +321,33 @@ def test_a_second_sweep_on_a_running_sweeps_folder_is_refused(tmp_path):
     again = ermrl("sweep", "--file", str(grid), "--out", str(out))  # the lock left is taken over
     assert again.returncode == 0, again.stderr
     assert "1 done" in again.stdout and not (out / WORK / results.LOCK).exists()
+
+
+def test_dry_run_names_what_a_running_sweep_holds(tmp_path):
+    import subprocess
+    import sys
+
+    from ermrl.executors import WORK
+
+    grid = write_grid(tmp_path / "grid.toml", algos=["td3"], envs=["Pendulum-v1"], seeds=[0, 1])
+    out = tmp_path / "runs"
+    cfgs = expand(load_grid(None, grid), out)
+    for cfg in cfgs:  # both unfinished, before their first checkpoint
+        cfg.run_dir().mkdir(parents=True)
+        results.write_config(cfg.run_dir(), to_dict(cfg), cfg.name, cfg.variant, 3, 1)
+    (out / WORK).mkdir()
+    sweeper = results.RunLock(out / WORK, "swept").acquire()
+    writer = results.RunLock(cfgs[0].run_dir()).acquire()  # seed 0 is being trained
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()  # seed 1: killed
+    (cfgs[1].run_dir() / results.LOCK).write_text(f"ermrl pid {gone} on {os.uname()[1]} since x\n")
+    before = snapshot(out)
+    r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--dry-run")
+    assert r.returncode == 0, r.stderr
+    assert f"a sweep is running here (ermrl pid {os.getpid()} on" in r.stdout
+    assert re.search(rf"running +{cfgs[0].name}\n", r.stdout)
+    assert re.search(rf"restart +{cfgs[1].name}\n", r.stdout)
+    assert snapshot(out) == before
+    writer.release()
+    sweeper.release()
+    assert results.holder(cfgs[0].run_dir()) is None and results.holder(out / WORK) is None

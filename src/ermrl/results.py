@@ -16,6 +16,7 @@ import fcntl
 import io
 import json
 import os
+import re
 import shutil
 import socket
 import time
@@ -104,6 +105,25 @@ class RunLock:
             (self.run_dir / LOCK).unlink(missing_ok=True)
             os.close(self.fd)
             self.fd = -1
+
+
+def holder(folder: Path) -> str | None:
+    """Who holds `folder`'s LOCK now, as the lock file names them ('ermrl pid N on HOST since
+    T'), or None. The file is read, never locked: a probe that took the lock could make a worker
+    starting at that moment fail. A LOCK left by a killed process on this host names a pid that
+    is gone and counts as free; one written on another host (a shared folder) counts as held."""
+    try:
+        text = (Path(folder) / LOCK).read_text(errors="replace").strip()
+    except OSError:
+        return None
+    if (m := re.match(r"ermrl pid (\d+) on (\S+)", text)) and m[2] == socket.gethostname():
+        try:
+            os.kill(int(m[1]), 0)
+        except ProcessLookupError:
+            return None
+        except PermissionError:  # alive, another user's
+            pass
+    return text or None
 
 
 def create_run_dir(path: Path, overwrite: bool) -> RunLock:

@@ -260,7 +260,8 @@ class SweepArgs:
     retries: int = 2
     """A run whose process dies or crashes is tried again this many times, from its checkpoint."""
     dry_run: bool = False
-    """List the runs and what would happen to each, and exit."""
+    """List the runs and what would happen to each (or that a sweep running in the folder has
+    it now), and exit."""
     redo_damaged: bool = False
     """Run damaged run folders (unreadable config.json, garbled eval.csv, DONE without
     evaluations) again from the start instead of refusing the sweep."""
@@ -335,10 +336,15 @@ def _print_plan(out: Path, cfgs: list[RunConfig], p: Plan, args: SweepArgs) -> N
     redo = f", {len(p.redo)} damaged to redo" if p.redo else ""
     print(f"sweep {out}: {len(cfgs)} runs, {len(p.done)} already done, {len(p.resume)} to resume, "
           f"{len(p.restart)} to restart{redo}, {new} new; backend {args.backend}")
-    if args.dry_run:
+    if args.dry_run:  # a look at a folder another sweep may be filling: say what it runs now
+        from ermrl.executors import WORK
+
+        if sweeper := results.holder(out / WORK):
+            print(f"  a sweep is running here ({sweeper}); this one would be refused until it ends")
         for c in cfgs:
-            state = ("done" if c in p.done else "resume" if c in p.resume
-                     else "restart" if c in p.restart else "redo" if c in p.redo else "new")
+            state = ("done" if c in p.done else "redo" if c in p.redo
+                     else "running" if results.holder(c.run_dir())
+                     else "resume" if c in p.resume else "restart" if c in p.restart else "new")
             print(f"  {state:<8} {c.name}")
 
 
