@@ -77,6 +77,11 @@ def check_run_dir(path: Path, overwrite: bool) -> None:
                           "or new folder")
 
 
+# What a LOCK file says of its holder: written by RunLock, read by holder().
+LOCK_TEXT = "ermrl pid {pid} on {host} since {since}\n"
+LOCK_HOLDER = re.compile(r"ermrl pid (\d+) on (\S+) since ")
+
+
 class RunLock:
     """One writer per run folder: an exclusive flock on <run>/LOCK. The OS drops the lock when
     its process dies, so a stale LOCK file left by a killed run is simply taken over; the file's
@@ -96,7 +101,8 @@ class RunLock:
                               "to finish or stop it first") from None
         os.ftruncate(fd, 0)
         stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-        os.write(fd, f"ermrl pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode())
+        os.write(fd, LOCK_TEXT.format(pid=os.getpid(), host=socket.gethostname(),
+                                      since=stamp).encode())
         self.fd = fd
         return self
 
@@ -116,7 +122,7 @@ def holder(folder: Path) -> str | None:
         text = (Path(folder) / LOCK).read_text(errors="replace").strip()
     except OSError:
         return None
-    if (m := re.match(r"ermrl pid (\d+) on (\S+)", text)) and m[2] == socket.gethostname():
+    if (m := LOCK_HOLDER.match(text)) and m[2] == socket.gethostname():
         try:
             os.kill(int(m[1]), 0)
         except ProcessLookupError:
