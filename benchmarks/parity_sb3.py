@@ -53,6 +53,7 @@ def eval_policy(env_id: str, seed: int, act, episodes: int, env_state: dict) -> 
 def run_sb3(algo: str, env_id: str, steps: int, seed: int, eval_every: int) -> dict:
     import torch
     from stable_baselines3 import SAC, TD3
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
 
     from ermrl.envs import make_env
@@ -69,6 +70,7 @@ def run_sb3(algo: str, env_id: str, steps: int, seed: int, eval_every: int) -> d
                     target_policy_noise=0.2, target_noise_clip=0.5, **common)
     else:
         model = SAC("MlpPolicy", env, ent_coef="auto", target_entropy="auto", **common)
+    model.set_logger(Logger(None, []))  # no SB3-<date> folder in /tmp for each learn()
     curve, state, t0 = [], {}, time.perf_counter()
 
     def act(o):  # type: ignore[no-untyped-def]

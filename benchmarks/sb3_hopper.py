@@ -24,6 +24,7 @@ import torch
 from stable_baselines3 import TD3
 from stable_baselines3.common.callbacks import EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.logger import Logger
 from stable_baselines3.common.noise import NormalActionNoise
 
 from ermrl.sb3 import ERMTD3
@@ -38,6 +39,7 @@ def run(algo: str, seed: int, steps: int, out: Path) -> list[tuple[int, float, f
                     **kw)
     else:
         model = ERMTD3("MlpPolicy", ENV, **kw)
+    model.set_logger(Logger(None, []))  # no SB3-<date> folder in /tmp
     # EvalCallback keeps its results only when given a log_path (evaluations.npz there)
     cb = EvalCallback(make_vec_env(ENV, seed=seed + 1000), eval_freq=5000, n_eval_episodes=10,
                       deterministic=True, verbose=0, log_path=str(out / f"{algo}-s{seed}"))

@@ -50,6 +50,7 @@ def set_all_threads(cores: set[int]) -> None:
 class SB3Runner:
     def __init__(self, algo: str, warmup: int, jax_twin: bool = False) -> None:
         import numpy as np
+        from stable_baselines3.common.logger import Logger
         from stable_baselines3.common.noise import NormalActionNoise
 
         from ermrl.envs import make_env
@@ -72,6 +73,7 @@ class SB3Runner:
             noise = NormalActionNoise(np.zeros(n), 0.1 * np.ones(n))
             cls = TD3 if algo == "td3" else DDPG
             self.model = cls("MlpPolicy", env, action_noise=noise, **kw)
+        self.model.set_logger(Logger(None, []))  # else each learn() makes a folder in /tmp
         self.model.learn(warmup + 50)  # warm-up, then a few updates (not timed)
 
     def steps(self, n: int) -> float:

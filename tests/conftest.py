@@ -15,3 +15,10 @@ def own_core_locks(tmp_path_factory, monkeypatch):
     """Each test claims and announces cores (executors, `--cpu auto`) in a lock folder of its own:
     tests side by side (pytest -n 2), or a sweep of the user's, never take each other's cores."""
     monkeypatch.setenv("ERMRL_CORE_LOCKS", str(tmp_path_factory.mktemp("core-locks")))
+
+
+@pytest.fixture(autouse=True)
+def sb3_logs_in_tmp(tmp_path_factory, monkeypatch):
+    """SB3's learn() makes an empty SB3-<date> folder in the system's temp dir when it has no
+    logger of its own: keep those inside pytest's temp folders, not the user's /tmp."""
+    monkeypatch.setenv("SB3_LOGDIR", str(tmp_path_factory.mktemp("sb3-logs")))
