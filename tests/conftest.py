@@ -1,12 +1,23 @@
+import atexit
 import os
+import shutil
+import tempfile
 
 import pytest
 
+from ermrl.jitcache import compile_cache_defaults
 from ermrl.threads import single_thread_defaults
 
 # One thread per test process keeps runs reproducible and CI's two cores shared fairly; the same
 # defaults `ermrl train` sets.
 single_thread_defaults()
+# JAX's compilation cache as `ermrl train` has it, in a folder of this session's (the first
+# process makes it and removes it at exit; pytest-xdist's workers and every run they start share
+# it): the same programs compile once, not again in each training process the tests start.
+if "ERMRL_COMPILE_CACHE" not in os.environ:
+    os.environ["ERMRL_COMPILE_CACHE"] = tempfile.mkdtemp(prefix="ermrl-test-jit-")
+    atexit.register(shutil.rmtree, os.environ["ERMRL_COMPILE_CACHE"], True)
+compile_cache_defaults()
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 
 

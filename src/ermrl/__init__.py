@@ -18,10 +18,13 @@ if TYPE_CHECKING:
 def train(config: RunConfig) -> Path:
     """Train one run and return its run folder (see `ermrl.config.RunConfig`). Before JAX's
     first import this also sets BLAS and Eigen to one thread, unless XLA_FLAGS or *_NUM_THREADS
-    say otherwise (ermrl.threads); `config.cpu` holds the run to one core."""
+    say otherwise (ermrl.threads), and turns on JAX's compilation cache (ermrl.jitcache);
+    `config.cpu` holds the run to one core."""
+    from ermrl.jitcache import compile_cache_defaults
     from ermrl.threads import single_thread_defaults
 
     single_thread_defaults()
+    compile_cache_defaults()
     from ermrl.loop import run
 
     return run(config)

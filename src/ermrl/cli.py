@@ -206,9 +206,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     name, rest = argv[0], argv[1:]
     if name in ("train", "resume", "evaluate", "sweep"):
+        from ermrl.jitcache import compile_cache_defaults
         from ermrl.threads import single_thread_defaults
 
         single_thread_defaults()
+        compile_cache_defaults()
     if name not in COMMANDS:
         print(f"ermrl: error: unknown command '{name}'; choose one of "
               f"{', '.join(COMMANDS)} (see 'ermrl --help')", file=sys.stderr)

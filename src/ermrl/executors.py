@@ -23,6 +23,7 @@ from typing import Any
 from ermrl import results
 from ermrl.config import RunConfig, to_dict
 from ermrl.errors import ConfigError
+from ermrl.jitcache import compile_cache_defaults
 from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, claimed_core, core_is_free
 
 WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
@@ -49,9 +50,11 @@ def retryable(code: int) -> bool:
 def child_env() -> dict[str, str]:
     """A worker's BLAS and Eigen on one thread (XLA's own pool follows the core it is held to).
     The user's own XLA_FLAGS are kept and the single-thread flags appended, as XLA reads the
-    last."""
+    last. JAX's compilation cache on, in this machine's folder (ermrl.jitcache): a Ray task
+    computes its own node's."""
     env = {**os.environ, **BLAS_ONE_THREAD, "PYTHONUNBUFFERED": "1"}
     env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} {XLA_ONE_THREAD}".strip()
+    compile_cache_defaults(env)
     return env
 
 

@@ -1,0 +1,104 @@
+"""JAX's compilation cache for ermrl's runs (ermrl.jitcache): where it goes, when it is off, and
+that a run served from it trains exactly as one that compiled everything."""
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from safetensors.numpy import load_file
+
+from ermrl.executors import child_env
+from ermrl.jitcache import MAX_BYTES, compile_cache_defaults, machine_tag
+from helpers import snapshot
+from test_options import TINY_TRAIN
+from test_reliability import without_speed
+
+JAX_CACHE_VARS = ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS",
+                  "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "JAX_COMPILATION_CACHE_MAX_SIZE")
+
+
+def test_the_default_folder_is_the_users_cache_and_this_cpus(tmp_path):
+    env = {"XDG_CACHE_HOME": str(tmp_path)}
+    folder = compile_cache_defaults(env)
+    assert re.fullmatch(r"[0-9a-f]{12}", machine_tag()) and machine_tag() == machine_tag()
+    assert folder == tmp_path / "ermrl" / "jax" / machine_tag() and folder.is_dir()
+    assert env == {"XDG_CACHE_HOME": str(tmp_path), "JAX_COMPILATION_CACHE_DIR": str(folder),
+                   "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "0",
+                   "JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES": "-1",
+                   "JAX_COMPILATION_CACHE_MAX_SIZE": str(MAX_BYTES)}
+
+
+def test_the_users_own_settings_win(tmp_path):
+    env = {"JAX_COMPILATION_CACHE_DIR": "/their/own", "ERMRL_COMPILE_CACHE": str(tmp_path)}
+    assert str(compile_cache_defaults(env)) == "/their/own"
+    assert env == {"JAX_COMPILATION_CACHE_DIR": "/their/own", "ERMRL_COMPILE_CACHE": str(tmp_path)}
+    env = {"ERMRL_COMPILE_CACHE": str(tmp_path / "mine"),
+           "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS": "2"}
+    assert compile_cache_defaults(env) == tmp_path / "mine" / machine_tag()
+    assert env["JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS"] == "2"
+    for off in ("off", "OFF", "0", "none"):
+        env = {"ERMRL_COMPILE_CACHE": off}
+        assert compile_cache_defaults(env) is None and env == {"ERMRL_COMPILE_CACHE": off}
+
+
+def test_a_folder_that_cannot_be_written_turns_it_off_in_one_line(tmp_path, capsys):
+    (tmp_path / "file").write_text("in the way")
+    env = {"ERMRL_COMPILE_CACHE": str(tmp_path / "file" / "cache")}
+    assert compile_cache_defaults(env) is None
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("ermrl: compile cache off: cannot write to ")
+    assert "set ERMRL_COMPILE_CACHE to a folder of yours, or to 'off'" in err
+    assert env == {"ERMRL_COMPILE_CACHE": "off"}  # the workers started after it say nothing
+    assert compile_cache_defaults(env) is None and capsys.readouterr().err == ""
+    assert snapshot(tmp_path) == {"file": b"in the way"}
+
+
+def test_a_sweep_worker_gets_the_cache(monkeypatch, tmp_path):
+    for k in (*JAX_CACHE_VARS, "ERMRL_COMPILE_CACHE"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    env = child_env()
+    assert env["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path / "ermrl" / "jax" / machine_tag())
+    assert "JAX_COMPILATION_CACHE_DIR" not in os.environ  # the sweep's own process is left alone
+
+
+def test_a_run_from_the_cache_trains_exactly_as_one_that_compiled(tmp_path):
+    """The first run fills a fresh cache; the second finds every program in it (it adds no entry)
+    and writes the same eval.csv and train.csv, byte for byte but for the speed column."""
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items() if k not in JAX_CACHE_VARS}
+    env["ERMRL_COMPILE_CACHE"] = str(cache)
+
+    def train(name):
+        exe = Path(sys.executable).with_name("ermrl")
+        p = subprocess.run([str(exe), *TINY_TRAIN, "--out", str(tmp_path / name)],
+                           capture_output=True, text=True, env=env, timeout=600)
+        assert p.returncode == 0, p.stderr
+        return {f.name for f in (cache / machine_tag()).iterdir()}
+
+    first = train("cold")
+    programs = {f.rsplit("-", 2)[0] for f in first if f.endswith("-cache")}
+    assert {"jit_train_step", "jit_act", "jit_behaviour"} <= programs
+    assert train("warm") == first
+    assert (tmp_path / "cold/eval.csv").read_bytes() == (tmp_path / "warm/eval.csv").read_bytes()
+    cold, warm = (load_file(tmp_path / d / "policy.safetensors") for d in ("cold", "warm"))
+    assert cold.keys() == warm.keys() and all(np.array_equal(cold[k], warm[k]) for k in cold)
+    assert without_speed(tmp_path / "cold/train.csv") == without_speed(tmp_path / "warm/train.csv")
+
+
+@pytest.mark.skipif(sys.platform != "linux", reason="reads /proc/cpuinfo")
+def test_the_machine_tag_follows_the_cpu_flags(monkeypatch):
+    import builtins
+    import io
+
+    real_open, tags = builtins.open, []
+    for flags in ("fpu sse avx2", "fpu sse avx2 avx512f"):
+        text = f"processor\t: 0\nmodel name\t: Some CPU\nflags\t\t: {flags}\n\nprocessor\t: 1\n"
+        monkeypatch.setattr(builtins, "open", lambda p, *a, t=text, **k: io.StringIO(t)
+                            if p == "/proc/cpuinfo" else real_open(p, *a, **k))
+        tags.append(machine_tag())
+    assert tags[0] != tags[1]
