@@ -101,6 +101,7 @@ class Run:
                                  self.act_dim)
         else:
             offsets = self.resume_from(checkpoint.load(*saved, self.state))
+            results.record_resume(self.run_dir, self.t)
         self.eval_log = results.CsvLog(self.run_dir / results.EVAL,
                                        results.eval_columns(cfg.eval_episodes), offsets["eval"])
         self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns(),

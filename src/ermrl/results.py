@@ -1,6 +1,7 @@
 """The run-folder format: what a run writes and what `report` reads. No JAX here.
 
-    config.json   the resolved RunConfig plus package versions
+    config.json   the resolved RunConfig, package versions and provenance (the code's hash, the
+                  git commit in a checkout, the CPU), plus one entry per resume
     eval.csv      step, mean_return, std_return, mean_length, return_0..return_{K-1}
     train.csv     step, episodes, steps_per_sec, losses and diagnostics, every log_every steps
     policy.safetensors   the final actor (see policy.py)
@@ -29,6 +30,7 @@ import numpy as np
 from ermrl.atomic import write_bytes_atomic
 from ermrl.config import SETTINGS_GROUPS, from_dict, to_dict
 from ermrl.errors import RunDirError
+from ermrl.provenance import provenance
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
 LOCK = "LOCK"
@@ -151,7 +153,15 @@ def write_json_atomic(path: Path, obj: Any) -> None:
 def write_config(run_dir: Path, config: dict[str, Any], name: str, variant: str, obs_dim: int,
                  act_dim: int) -> None:
     info = {"config": config, "name": name, "variant": variant, "versions": versions(),
-            "env": {"obs_dim": obs_dim, "act_dim": act_dim}}
+            "env": {"obs_dim": obs_dim, "act_dim": act_dim}, "provenance": provenance()}
+    write_json_atomic(run_dir / CONFIG, info)
+
+
+def record_resume(run_dir: Path, step: int) -> None:
+    """A resume adds the code that continued the run, so that a run begun by one code version
+    and finished by another says so."""
+    info = read_config(run_dir)
+    info.setdefault("resumes", []).append({"step": step, **provenance()})
     write_json_atomic(run_dir / CONFIG, info)
 
 

@@ -1,6 +1,7 @@
 """Grids of runs: a preset or TOML file -> one RunConfig per (env, seed, algorithm, variant).
 
-A grid file names `algos`, `variants`, `envs`, `seeds`, `random` (add the random-policy row) and
+A grid file names `algos`, `variants`, `envs`, `seeds`, `random` (add the random-policy row), its
+declared `[analysis]` (analysis.py: the metric and comparisons the report's verdicts use) and
 an `[overrides]` table of RunConfig fields (nested tables for td3, sac, erm and an2n). `variants`
 is a list of built-in names (config.VARIANTS) or a table of tables: `[variants.erm]` runs a
 built-in (its table may pin settings, not change its replay or exploration); `[variants.NAME]`
@@ -22,7 +23,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
+from ermrl import analysis as analysis_
 from ermrl import results
+from ermrl.analysis import Analysis
 from ermrl.config import LEARNERS, VARIANTS, RunConfig, from_dict, to_dict, validate
 from ermrl.errors import ConfigError, RunDirError
 from ermrl.grids import IDENTITY, NO_CPU, check_shapes, custom_variants
@@ -39,6 +42,7 @@ class Grid:
     random: bool = True
     overrides: dict[str, Any] = field(default_factory=dict)
     custom: dict[str, dict[str, Any]] = field(default_factory=dict)  # name -> replay, explore, ...
+    analysis: Analysis = field(default_factory=Analysis)  # [analysis] (analysis.py)
 
 
 def load_grid(preset: str | None, file: Path | None) -> Grid:
@@ -62,7 +66,7 @@ def load_grid(preset: str | None, file: Path | None) -> Grid:
 
 
 def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
-    known = {f.name for f in dataclasses.fields(Grid)} - {"custom"}
+    known = {f.name for f in dataclasses.fields(Grid)} - {"custom"}  # "analysis": a table
     if unknown := sorted(set(raw) - known):
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                           f"a grid has {', '.join(sorted(known))}")
@@ -74,6 +78,9 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
                     envs=tuple(raw.get("envs", ())), seeds=tuple(raw.get("seeds", (0,))),
                     random=bool(raw.get("random", False)), overrides=dict(raw.get("overrides", {})),
                     custom=custom)
+        if "analysis" in raw:
+            grid = dataclasses.replace(grid, analysis=analysis_.parse(raw["analysis"], where,
+                                                                      grid.variants))
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
     if not grid.envs or not (grid.algos or grid.random):
@@ -280,6 +287,7 @@ def run_sweep(args: SweepArgs) -> int:
         raise RunDirError(f"--out '{out}' is a file; give a folder for the sweep")
     cfgs = expand(grid, out)
     p = plan(cfgs, args.redo_damaged)
+    analysis_.check(out, grid.analysis)
     _print_plan(out, cfgs, p, args)
     if args.dry_run:
         return 0
@@ -301,6 +309,7 @@ def _execute(args: SweepArgs, out: Path, grid: Grid, cfgs: list[RunConfig], p: P
     from ermrl.progress import SweepProgress
 
     write_manifest(out, grid, cfgs)
+    analysis_.write(out, grid.analysis)
     cost = {c.name: 0 if c.algo == "random" else c.total_steps for c in p.todo}
     bar = SweepProgress(len(p.todo), cost, lambda name: results.last_step(out / name))
 
