@@ -185,3 +185,50 @@ def test_replay_baselines_are_rows_in_the_paper_order(tmp_path):
     assert rows == ["SAC", "SAC+ERM", "SAC+PER", "SAC+LAP", "SAC+ERE", "SAC+CER"]
     _, poi = report.aggregates(report.scores(runs, evals), 200, 0)
     assert len(poi) == 5  # each scheme against SAC with uniform replay
+
+
+def test_verdicts_follow_the_declared_analysis(runs_dir, tmp_path, capsys):
+    """The folder's analysis.json decides the metric and the family; the verdict table is written
+    per env as Markdown, CSV and LaTeX; a bad --analysis is one line and writes nothing."""
+    from ermrl import analysis
+
+    analysis.write(runs_dir, analysis.Analysis("final", (("erm", "base"),), declared="before"))
+    out = tmp_path / "rep"
+    assert make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200)) == 0
+    v = pd.read_csv(out / "verdicts.csv")
+    hop = v[v.env == "Hopper-v5"].iloc[0]
+    # finals 50, 70, 90 against 20, 40, 60, 30 apart: of the 20 splits of 3 + 3, X sums to >= 210
+    # ({50,70,90}, {60,70,90}) or <= 120 ({20,40,50}, {20,40,60}) in four: p = 4/20
+    assert hop["diff"] == pytest.approx(30.0) and hop.p == pytest.approx(0.2)
+    assert hop.verdict == "not distinguishable"
+    md = (out / "report.md").read_text()
+    assert "The analysis was declared before the runs" in md and "each run's final evaluation" in md
+    assert (out / "verdicts_hopper-v5.md").read_text().startswith("|  | seeds |")
+    assert "\\begin{tabular}" in (out / "verdicts_hopper-v5.tex").read_text()
+    assert "no verdict: the test needs 2 seeds a side, 1 done" in md  # Swimmer: one seed each
+    assert "descriptive" in md
+    # a bad analysis file: one line, nothing written
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"metric": "last:0"}')
+    with pytest.raises(Exception, match="metric must be") as e:
+        make_report(ReportArgs(runs_dir=runs_dir, out=tmp_path / "never", analysis=bad))
+    assert "\n" not in str(e.value) and not (tmp_path / "never").exists()
+
+
+def test_the_status_says_how_many_code_versions_made_the_runs(runs_dir, tmp_path):
+    out = tmp_path / "rep"
+    make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
+    assert "Code: 1 version made these runs" in (out / "report.md").read_text()
+    one = next(runs_dir.glob("td3-erm-Hopper-v5-s0"))
+    info = json.loads((one / "config.json").read_text())
+    info["provenance"]["source_sha256"] = "f" * 64  # made by other code
+    (one / "config.json").write_text(json.dumps(info))
+    old = next(runs_dir.glob("td3-base-Hopper-v5-s0"))
+    info = json.loads((old / "config.json").read_text())
+    del info["provenance"]  # made before provenance was recorded
+    (old / "config.json").write_text(json.dumps(info))
+    make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
+    md = (out / "report.md").read_text()
+    assert "Code: 2 versions made these runs" in md and "ffffffffffff: 1 runs" in md
+    assert "1 runs from before config.json recorded it: code unknown" in md
+    assert "More than one code version made these runs." in md

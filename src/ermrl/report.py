@@ -20,9 +20,11 @@ import tyro
 from ermrl import results
 from ermrl.config import LEARNERS, RANDOM, VARIANTS
 from ermrl.errors import RunDirError
+from ermrl.provenance import code_id
 
 ALGO_ORDER = (RANDOM, *LEARNERS)
 DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
+UNKNOWN = "unknown"  # the code of a run made before config.json recorded its hash
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,12 @@ class ReportArgs:
     seed: int = 0
     """Seed of the bootstrap, so a report is reproducible."""
     against: str | None = None
-    """Also compare every row with this variant of its algorithm (e.g. 'erm'): P(row > it)."""
+    """Also compare every row with this variant of its algorithm (e.g. 'erm'): P(row > it) and
+    the pairs 'row > it' added to the verdicts' family."""
+    analysis: Path | None = None
+    """The declared analysis to judge by (an analysis.json, or a grid file's [analysis] table);
+    default: RUNS_DIR/analysis.json, which the sweep wrote, else the defaults (labelled not
+    declared in advance)."""
     videos: bool = False
     """Film the best seed's final policy of every row on every env into the report (needs the
     'video' extra for MP4; a filmstrip PNG without it)."""
@@ -79,9 +86,11 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         ev = _read_eval(d / results.EVAL)
         last = int(ev["step"].iloc[-1]) if len(ev) else 0
         status = DONE if results.is_done(d) else UNFINISHED
+        codes = [code_id(info), *(code_id({"provenance": r}) for r in info.get("resumes", []))]
         runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"],
                          seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
-                         last_step=last, path=str(d), reason=""))
+                         last_step=last, path=str(d), reason="",
+                         code=",".join(dict.fromkeys(x or UNKNOWN for x in codes))))
         if len(ev):
             evals.append(ev[["step", "mean_return"]].assign(name=name))
     seen = {r["name"] for r in runs}

@@ -14,7 +14,9 @@ from typing import Any
 
 import pandas as pd
 
-from ermrl import plots, report, results
+from ermrl import analysis as analysis_
+from ermrl import plots, report, results, verdicts
+from ermrl.analysis import Analysis
 from ermrl.atomic import write_bytes_atomic
 from ermrl.errors import ConfigError, RunDirError
 
@@ -66,6 +68,28 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
 Sections = list[dict[str, Any]]
 
 
+def verdict_sections(sc: pd.DataFrame, evals: pd.DataFrame, out: Path, plan: Analysis,
+                     against: str | None, seed: int) -> Sections:
+    """The declared analysis's verdicts, one table per env (verdicts.py): the only place the
+    report says that one row is ahead of another."""
+    learners = sc[sc.algo != "random"]
+    extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
+    fam = verdicts.family(sc, evals, plan, extra, seed)
+    notes = " ".join(fam.notes)
+    if not fam.rows.empty:
+        fam.rows.to_csv(out / "verdicts.csv", index=False)
+    shown = []
+    for env, t in verdicts.shown(fam, report.label).items():
+        stem = "verdicts_" + env.lower().replace(":", "_").replace("/", "_")
+        _write(out / f"{stem}.md", report.markdown(t) + "\n")
+        title = f"Verdicts on {env}: the declared comparisons ({plan.metric})"
+        _write(out / f"{stem}.tex", report.latex(t, title))
+        shown.append(dict(title=title, md=report.markdown(t), html=_html_table(t)))
+    head = dict(title="The declared analysis", md=notes,
+                html=f"<p>{html.escape(notes)}</p>")
+    return [head, *shown]
+
+
 def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
           against: str | None = None) -> tuple[Sections, pd.DataFrame]:
     if sc[sc.algo != "random"].empty:
@@ -81,14 +105,16 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
     zero = ("random policy" if (sc.algo == "random").any()
             else "lowest row's mean, as there are no random-policy runs")
     shown = [dict(title=f"IQM of the normalised final return (0 = {zero}, 1 = best row's "
-                        f"mean per env), 95% stratified-bootstrap CIs, {reps} replications",
+                        f"mean per env), 95% stratified-bootstrap CIs, {reps} replications "
+                        "(descriptive)",
                   md=report.markdown(a) if len(a) else "(no finished runs)",
                   html=_html_table(a) if len(a) else "<p>(no finished runs)</p>")]
     if len(poi):
         p = pd.DataFrame({"P(X > Y)": poi.p.map(fmt), "95% CI": [
             f"[{lo:.3f}, {hi:.3f}]" for lo, hi in zip(poi.ci_low, poi.ci_high)]}
         ).set_index(poi.comparison)
-        shown.append(dict(title="Probability of improvement (rliable; averaged over tasks)",
+        shown.append(dict(title="Probability of improvement (rliable; averaged over tasks; "
+                                "descriptive: no test, no correction, see the verdicts)",
                           md=report.markdown(p), html=_html_table(p)))
     return shown, agg
 
@@ -151,27 +177,53 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
     return [dict(title=title, md="\n".join(md), html="".join(body))]
 
 
+def code_versions(runs: pd.DataFrame) -> str:
+    """How many code versions made the runs (config.json's provenance, resumes included)."""
+    made = runs[runs.status.isin([report.DONE, report.UNFINISHED])]
+    codes: dict[str, int] = {}
+    for c in made.get("code", pd.Series(dtype=str)).dropna():
+        for x in str(c).split(","):
+            codes[x] = codes.get(x, 0) + 1
+    known = {k: n for k, n in codes.items() if k != report.UNKNOWN}
+    unknown = codes.get(report.UNKNOWN, 0)
+    if not known:
+        return (f"Code: unknown for all {unknown} runs (made before config.json recorded the code "
+                "that made a run)." if unknown else "")
+    text = (f"Code: {len(known)} version{'s' if len(known) != 1 else ''} made these runs ("
+            + ", ".join(f"source {k[:12]}: {n} runs" for k, n in sorted(known.items())) + ")")
+    if unknown:
+        text += f"; {unknown} runs from before config.json recorded it: code unknown"
+    if len(known) + bool(unknown) > 1:
+        text += ". More than one code version made these runs"
+    return text + "."
+
+
 def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
     runs.drop(columns=["order"]).to_csv(out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
                                  (report.DONE, report.UNFINISHED, report.MISSING, report.DAMAGED))
+    code = code_versions(runs)
     if not_done.empty:
-        return dict(title=title, md="Every run is finished.", html="<p>Every run is finished.</p>")
+        return dict(title=title, md=f"Every run is finished. {code}",
+                    html=f"<p>Every run is finished. {html.escape(code)}</p>")
     w = pd.DataFrame({"status": not_done.status, "progress": [
         f"{r.last_step}/{r.total_steps}" if r.status == report.UNFINISHED else r.reason or "–"
         for r in not_done.itertuples()]}).set_index(not_done.name)
     return dict(title=title + " (not finished runs are listed, and left out of the tables)",
-                md=report.markdown(w), html=_html_table(w))
+                md=code + "\n\n" + report.markdown(w), html=f"<p>{html.escape(code)}</p>"
+                + _html_table(w))
 
 
-def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame) -> Path:
+def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
     out: Path = args.out
     status = status_table(runs, out)
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
     sc = report.scores(runs, evals)
     sections = [status, *tables(runs, sc, out, args.paper)]
+    if not sc[sc.algo != "random"].empty:
+        sections += verdict_sections(sc, evals, out, plan, args.against, args.seed)
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):
@@ -208,12 +260,14 @@ def make_report(args: report.ReportArgs) -> int:
         raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
     out = args.out or args.runs_dir / "report"
     runs, evals = report.load_runs(args.runs_dir)
+    plan = (analysis_.read(args.analysis) if args.analysis is not None
+            else analysis_.for_folder(args.runs_dir))
     if args.against is not None and args.against not in set(runs.variant):
         shown = ", ".join(sorted(set(runs.variant) - {"random"}))
         raise ConfigError(f"--against '{args.against}': no run of that variant under "
                           f"'{args.runs_dir}'; the variants there are {shown}")
     out.mkdir(parents=True, exist_ok=True)
-    path = write_report(dataclasses.replace(args, out=out), runs, evals)
+    path = write_report(dataclasses.replace(args, out=out), runs, evals, plan)
     n = runs.status.value_counts()
     damaged = n.get(report.DAMAGED, 0)
     print(f"report: {path}  ({n.get(report.DONE, 0)} runs done, "

@@ -70,3 +70,22 @@ def test_a_grid_file_names_an_analysis(tmp_path):
     (tmp_path / "e.toml").write_text("algos = []\n")
     with pytest.raises(ConfigError, match="has no \\[analysis\\] table"):
         analysis.read(tmp_path / "e.toml")
+
+
+def test_a_sweep_refuses_a_bad_or_changed_analysis_before_writing(tmp_path):
+    from ermrl.sweep import SweepArgs, run_sweep
+
+    grid = tmp_path / "g.toml"
+    grid.write_text('algos = ["td3"]\nenvs = ["Pendulum-v1"]\nvariants = ["base", "erm"]\n'
+                    '[analysis]\ncompare = ["erm > linear"]\n')
+    out = tmp_path / "out"
+    with pytest.raises(ConfigError, match="names 'linear'"):
+        run_sweep(SweepArgs(file=grid, out=out))
+    assert not out.exists()
+    grid.write_text('algos = ["td3"]\nenvs = ["Pendulum-v1"]\nvariants = ["base", "erm"]\n'
+                    '[analysis]\nmetric = "final"\n')
+    out.mkdir()
+    analysis.write(out, Analysis(metric="last:5", declared="before"))
+    with pytest.raises(ConfigError, match="declares another analysis"):
+        run_sweep(SweepArgs(file=grid, out=out))
+    assert sorted(p.name for p in out.iterdir()) == [analysis.FILE]

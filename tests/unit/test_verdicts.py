@@ -1,0 +1,116 @@
+"""The verdicts' statistics against hand-worked cases, and their error rates by simulation: under
+the null a family of comparisons calls anything ahead or behind at most alpha (+ simulation
+noise) of the time, and a planted effect is found."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from ermrl import verdicts
+from ermrl.analysis import Analysis
+
+
+def test_permutation_p_by_hand():
+    # 20 splits of 6 runs into 3 + 3; only the observed split and its mirror are as extreme
+    assert verdicts.permutation_p([1, 2, 3], [4, 5, 6])[0] == pytest.approx(2 / 20)
+    # pooled 0,0,1,1,2,2: |diff| >= 4/3 when X sums to <= 1 ({0,0,1} twice) or >= 5 ({1,2,2} twice)
+    assert verdicts.permutation_p([0, 0, 1], [1, 2, 2])[0] == pytest.approx(4 / 20)
+    assert verdicts.permutation_p([3, 1, 2], [2, 1, 3])[0] == pytest.approx(1.0)
+    # 2 + 3 = 10 splits: for {4, 5} against {1, 2, 3} (2.5) the split {1, 2} is as far the other
+    # way (-2.5); for {10, 11} against {1, 2, 3} (8.5) no other split is (the next, {1, 2}: -6.5)
+    assert verdicts.permutation_p([4, 5], [1, 2, 3])[0] == pytest.approx(2 / 10)
+    assert verdicts.permutation_p([10, 11], [1, 2, 3])[0] == pytest.approx(1 / 10)
+    assert verdicts.smallest_p(5, 5) == pytest.approx(2 / 252)
+    assert verdicts.smallest_p(2, 3) == pytest.approx(1 / 10)
+    assert verdicts.smallest_p(15, 15) == pytest.approx(1 / 20_001)
+
+
+def test_random_splits_agree_with_every_split():
+    rng = np.random.default_rng(3)
+    x, y = rng.normal(0.8, 1, 8), rng.normal(0, 1, 8)  # C(16, 8) = 12,870 splits
+    exact = verdicts.permutation_p(x, y)[0]
+    _, is_exact = verdicts.split_masks(8, 8)
+    assert is_exact
+    sampled = verdicts.permutation_p(x, y, max_exact=100)[0]  # 20,000 random splits
+    assert sampled == verdicts.permutation_p(x, y, max_exact=100)[0]  # a fixed seed
+    assert abs(sampled - exact) < 0.01 and 0.001 < exact < 0.99
+    _, is_exact = verdicts.split_masks(15, 15)
+    assert not is_exact
+
+
+def test_holm_by_hand():
+    # sorted 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 -> max(0.06, 0.04)
+    np.testing.assert_allclose(verdicts.holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
+    np.testing.assert_allclose(verdicts.holm([0.5, 0.9]), [1.0, 1.0])
+    np.testing.assert_allclose(verdicts.holm([0.02]), [0.02])
+
+
+def test_welch_interval_and_power_seeds():
+    rng = np.random.default_rng(1)
+    x, y = rng.normal(1, 1, 7), rng.normal(0, 2, 5)
+    d, lo, hi = verdicts.welch(x, y)
+    ci = stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
+    assert d == pytest.approx(x.mean() - y.mean())
+    assert (lo, hi) == pytest.approx((ci.low, ci.high))
+    # difference 1, variances 1 + 1 at 0.05 and 80%: (1.96 + 0.84)^2 * 2 = 15.7 -> 16
+    a, b = np.array([1.0, 0.0, 2.0]), np.array([0.0, -1.0, 1.0])
+    assert verdicts.seeds_for_power(a, b, 0.05) == math.ceil(
+        (stats.norm.ppf(0.975) + stats.norm.ppf(0.8)) ** 2 * 2 / 1)
+    assert verdicts.seeds_for_power(a, a, 0.05) is None
+
+
+@pytest.mark.parametrize("n", [5, 10])
+def test_null_family_wise_rate(n):
+    """Identical arms, a family of 8 comparisons, 2,000 draws: any `ahead` or `behind` in at most
+    alpha + 0.02 of the families (at 5 seeds no verdict is reachable: 8 x 2/252 > 0.05)."""
+    rng = np.random.default_rng(20261218 + n)
+    x, y = rng.standard_normal((2000, 8, n)), rng.standard_normal((2000, 8, n))
+    p = verdicts.permutation_p(x, y)
+    rate = np.mean([(verdicts.holm(row) < 0.05).any() for row in p])
+    assert rate <= 0.05 + 0.02
+
+
+def test_a_planted_effect_is_found():
+    """2 standard deviations at 10 seeds a side: found in at least 90% of draws as the one
+    planned comparison, and (Holm's first step then needs 0.05 / 8) in at least 85% as one of
+    a family of 8 whose other seven are null (0.89 measured with this seed)."""
+    rng = np.random.default_rng(7)
+    x, y = rng.standard_normal((2000, 8, 10)), rng.standard_normal((2000, 8, 10))
+    x[:, 0] += 2.0
+    p = verdicts.permutation_p(x, y)
+    assert np.mean(p[:, 0] < 0.05) >= 0.90
+    assert np.mean([verdicts.holm(row)[0] < 0.05 for row in p]) >= 0.85
+
+
+def _runs(arms: dict[str, list[float]], algo="td3", env="E-v0"):
+    sc, ev = [], []
+    for v, vals in arms.items():
+        for s, val in enumerate(vals):
+            name = f"{algo}-{v}-{env}-s{s}"
+            sc.append(dict(name=name, algo=algo, variant=v, env=env, seed=s))
+            ev += [dict(step=t, mean_return=val + (100.0 if t == 4 else 0.0), name=name)
+                   for t in range(5)]
+    return pd.DataFrame(sc), pd.DataFrame(ev)
+
+
+def test_family_metric_stages_and_verdicts():
+    sc, ev = _runs({"base": [0, 1, 2, 3, 4, 5, 6, 7, 8, 9], "erm": [20, 21, 22, 23, 24, 2, 1, 0, 3, 4]})
+    # last:2 is each run's value + 50 (the last evaluation adds 100): differences as planned
+    plan = Analysis("last:2", (("erm", "base"),), 0.05, (5, 10), (0.01, 0.045), "before")
+    fam = verdicts.family(sc, ev, plan)
+    r = fam.rows.iloc[0]
+    assert (r.stage, r.n_x, r.verdict) == (1, 5, "ahead")  # complete separation at stage 1: 2/252
+    assert r.p == pytest.approx(2 / 252) and r.mean_x == pytest.approx(72)
+    fam = verdicts.family(*_runs({"base": [0, 1, 2, 3], "erm": [9, 9, 9, 9]}), plan)
+    assert fam.rows.iloc[0].verdict.startswith("no verdict: stage 1 needs 5 seeds a side, 4 done")
+    # defaults: every variant against base; final = value + 100 for both, so no difference
+    fam = verdicts.family(*_runs({"base": [0, 1, 2], "erm": [0, 1, 2], "lin": [1, 2, 3]}),
+                          Analysis())
+    assert list(fam.rows.x) == ["erm", "lin"] and set(fam.rows.verdict) == {"not distinguishable"}
+    assert "not declared in advance" in fam.notes[0]
+    assert any("no comparison can be called ahead or behind" in n for n in fam.notes)
+    shown = verdicts.shown(fam, lambda a, v: f"{a}+{v}")
+    assert list(shown) == ["E-v0"] and shown["E-v0"].index[0] == "td3+erm > td3+base"
