@@ -4,7 +4,9 @@ For each planned comparison `X > Y` (one algorithm, one env): the difference of 
 means with Welch's 95% interval, the two-sided permutation p-value of that difference over seeds
 (exact over every split when there are at most 20,000, else 20,000 random splits with a fixed
 seed), Holm's adjustment over the whole family, and the verdict: `ahead` / `behind` where the
-adjusted p is below alpha, else `not distinguishable`. With `stages`, each stage is judged on the
+adjusted p is below alpha, else `not distinguishable`; and the seeds a side that the observed
+difference and spread would need for 80% power at alpha / (the family's size), never fewer than
+the permutation test needs to reach that level at all. With `stages`, each stage is judged on the
 first `stages[k]` seeds of each arm at `alphas[k]`; a comparison decided at a stage keeps that
 verdict. This is the only place the report says that one row is ahead of another. No JAX.
 """
@@ -78,6 +80,15 @@ def smallest_p(nx: int, ny: int, draws: int = DRAWS, max_exact: int = MAX_EXACT)
     if splits > max_exact:
         return 1 / (draws + 1)
     return (2 if nx == ny else 1) / splits
+
+
+def reachable_seeds(level: float) -> int:
+    """The fewest seeds a side at which a complete separation gives a permutation p below
+    level: fewer can never be called ahead or behind, whatever the effect."""
+    n = 2
+    while smallest_p(n, n) >= level:
+        n += 1
+    return n
 
 
 def holm(p: np.ndarray) -> np.ndarray:
@@ -182,7 +193,9 @@ def family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis,
             key = (r["algo"], r["env"], r["x"], r["y"])
             r["p_holm"] = float(a)
             r["verdict"] = (NOT if a >= r["alpha"] else AHEAD if r["diff"] > 0 else BEHIND)
-            r["power_seeds"] = seeds_for_power(r.pop("_x"), r.pop("_y"), r["alpha"] / len(rows))
+            level = r["alpha"] / len(rows)  # Bonferroni's level, Holm's first step
+            need = seeds_for_power(r.pop("_x"), r.pop("_y"), level)
+            r["power_seeds"] = None if need is None else max(need, reachable_seeds(level))
             if key not in judged or judged[key]["verdict"] == NOT:
                 judged[key] = r
     for algo, env, x, y in cells:  # planned, with too few seeds for the first stage

@@ -60,6 +60,8 @@ def test_welch_interval_and_power_seeds():
     assert verdicts.seeds_for_power(a, b, 0.05) == math.ceil(
         (stats.norm.ppf(0.975) + stats.norm.ppf(0.8)) ** 2 * 2 / 1)
     assert verdicts.seeds_for_power(a, a, 0.05) is None
+    # 2/252 < 0.01 at five a side, 2/70 > 0.01 at four; 2/20 > 0.05 > 2/70
+    assert verdicts.reachable_seeds(0.01) == 5 and verdicts.reachable_seeds(0.05) == 4
 
 
 @pytest.mark.parametrize("n", [5, 10])
