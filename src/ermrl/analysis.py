@@ -123,8 +123,9 @@ def _compare(raw: Any, at: str, variants: tuple[str, ...] | None) -> tuple[tuple
             if variants is not None and (v not in variants or v == "random"):
                 raise ConfigError(f"{at}: compare entry {text!r} names '{v}', which is not a "
                                   f"learner variant of this grid ({', '.join(variants)})")
-        if (m.group(1), m.group(2)) in pairs:
-            raise ConfigError(f"{at}: compare names {text!r} twice")
+        if (m.group(1), m.group(2)) in pairs or (m.group(2), m.group(1)) in pairs:
+            raise ConfigError(f"{at}: compare names the pair in {text!r} twice (\"a > b\" and "
+                              "\"b > a\" are one two-sided test)")
         pairs.append((m.group(1), m.group(2)))
     return tuple(pairs)
 

@@ -68,13 +68,14 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
 Sections = list[dict[str, Any]]
 
 
-def verdict_sections(sc: pd.DataFrame, evals: pd.DataFrame, out: Path, plan: Analysis,
-                     against: str | None, seed: int) -> Sections:
+def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, out: Path,
+                     plan: Analysis, against: str | None, seed: int) -> Sections:
     """The declared analysis's verdicts, one table per env (verdicts.py): the only place the
     report says that one row is ahead of another."""
     learners = sc[sc.algo != "random"]
     extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
-    fam = verdicts.family(sc, evals, plan, extra, seed)
+    planned = runs[runs.status != report.DAMAGED].groupby(["algo", "env", "variant"]).size()
+    fam = verdicts.family(sc, evals, plan, extra, seed, planned.to_dict())
     notes = " ".join(fam.notes)
     if not fam.rows.empty:
         fam.rows.to_csv(out / "verdicts.csv", index=False)
@@ -223,7 +224,7 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     sc = report.scores(runs, evals)
     sections = [status, *tables(runs, sc, out, args.paper)]
     if not sc[sc.algo != "random"].empty:
-        sections += verdict_sections(sc, evals, out, plan, args.against, args.seed)
+        sections += verdict_sections(runs, sc, evals, out, plan, args.against, args.seed)
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):

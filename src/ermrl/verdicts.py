@@ -82,13 +82,14 @@ def smallest_p(nx: int, ny: int, draws: int = DRAWS, max_exact: int = MAX_EXACT)
     return (2 if nx == ny else 1) / splits
 
 
-def reachable_seeds(level: float) -> int:
+def reachable_seeds(level: float) -> int | None:
     """The fewest seeds a side at which a complete separation gives a permutation p below
-    level: fewer can never be called ahead or behind, whatever the effect."""
-    n = 2
-    while smallest_p(n, n) >= level:
-        n += 1
-    return n
+    level: fewer can never be called ahead or behind, whatever the effect. None where no count
+    can (a level at or below 1 / (DRAWS + 1), the floor of the random-split p)."""
+    for n in range(2, 64):
+        if smallest_p(n, n) < level:
+            return n
+    return None
 
 
 def holm(p: np.ndarray) -> np.ndarray:
@@ -148,17 +149,16 @@ class Family:
     notes: list[str]
 
 
-def _stage(analysis: Analysis, n: int) -> list[tuple[int, int, float]]:
-    """(stage number, seeds used, alpha) for every stage n seeds reach; one pseudo-stage of all
-    seeds without stages."""
+def _looks(analysis: Analysis) -> list[tuple[int, int | None, float]]:
+    """(stage number, seeds used per arm, alpha): one look at every finished seed (stage 0)
+    without stages."""
     if not analysis.stages:
-        return [(0, n, analysis.alpha)] if n >= 2 else []
-    return [(k + 1, s, a) for k, (s, a) in enumerate(zip(analysis.stages, analysis.alphas))
-            if n >= s]
+        return [(0, None, analysis.alpha)]
+    return [(k + 1, s, a) for k, (s, a) in enumerate(zip(analysis.stages, analysis.alphas))]
 
 
 def _cells(sc: pd.DataFrame, pairs: list[tuple[str, str]]) -> list[tuple[str, str, str, str]]:
-    """(algo, env, x, y) for every planned pair both of whose arms have finished runs."""
+    """(algo, env, x, y) for every pair both of whose arms have finished runs."""
     learners = sc[sc.algo != "random"]
     out = []
     for (algo, env), g in learners.groupby(["algo", "env"], sort=True):
@@ -167,88 +167,126 @@ def _cells(sc: pd.DataFrame, pairs: list[tuple[str, str]]) -> list[tuple[str, st
     return out
 
 
+Arms = dict[tuple[str, str, str], np.ndarray]
+
+
 def family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis,
-           extra: list[tuple[str, str]] | None = None, seed: int = 0) -> Family:
-    """The planned comparisons (plus `extra`, e.g. --against's) judged on the finished runs."""
+           extra: list[tuple[str, str]] | None = None, seed: int = 0,
+           planned: dict[tuple[str, str, str], int] | None = None) -> Family:
+    """The planned comparisons judged on the finished runs, Holm over the planned family; the
+    `extra` pairs (--against's) that the plan lacks form a second family of their own, so they
+    never change a planned verdict. `planned`: the seeds the grid asked of each (algo, env,
+    variant); without stages, a comparison whose arms have not all finished is interim."""
     variants = list(dict.fromkeys(sc[sc.algo != "random"].variant))
     pairs = list(dict.fromkeys(analysis.pairs(variants)))
-    pairs += [(x, y) for x, y in dict.fromkeys(extra or []) if (x, y) not in pairs
+    others = [(x, y) for x, y in dict.fromkeys(extra or []) if (x, y) not in pairs
               and (y, x) not in pairs]  # 'base > erm' is 'erm > base' read the other way
-    values = metric_scores(sc, evals, analysis.metric)
-    sc = sc.assign(value=sc.name.map(values))
-    cells = _cells(sc, pairs)
+    sc = sc.assign(value=sc.name.map(metric_scores(sc, evals, analysis.metric)))
     arms = {(a, e, v): g.sort_values("seed").value.to_numpy(float)
             for (a, e, v), g in sc.groupby(["algo", "env", "variant"])}
-    looks: dict[int, list[dict]] = {}  # stage -> rows judged at it
+    rows = _judge(_cells(sc, pairs), arms, analysis, planned or {}, seed, "planned")
+    rows += _judge(_cells(sc, others), arms, analysis, planned or {}, seed, "--against")
+    table = pd.DataFrame(rows)
+    return Family(table, _notes(sc, analysis, pairs, table))
+
+
+def _judge(cells: list, arms: Arms, analysis: Analysis, planned: dict, seed: int,
+           name: str) -> list[dict]:
+    """One family's rows: at each look, Holm over all m of its comparisons (one not tested at
+    that look counts as p = 1, so m never shrinks); a comparison decided at a look keeps it."""
+    judged: dict[tuple, dict] = {}
+    for look in _looks(analysis):
+        for r in _look(cells, arms, look, planned, seed, name):
+            key = (r["algo"], r["env"], r["x"], r["y"])
+            if key not in judged or judged[key]["verdict"] not in (AHEAD, BEHIND):
+                judged[key] = r
+    for algo, env, x, y in cells:  # too few seeds for the first look
+        if (algo, env, x, y) not in judged:
+            nx, ny = len(arms[(algo, env, x)]), len(arms[(algo, env, y)])
+            need = f"stage 1 needs {analysis.stages[0]}" if analysis.stages else "the test needs 2"
+            judged[(algo, env, x, y)] = dict(algo=algo, env=env, x=x, y=y, n_x=nx, n_y=ny,
+                                             stage=0, family=name, verdict=f"no verdict: {need} "
+                                             f"seeds a side, {min(nx, ny)} done")
+    return [judged[c] for c in cells]
+
+
+def _look(cells: list, arms: Arms, look: tuple[int, int | None, float], planned: dict,
+          seed: int, name: str) -> list[dict]:
+    """The comparisons one look can test (the first n seeds of each arm at a stage; every
+    finished seed without stages, interim while the grid's seeds are not all done)."""
+    stage, n, alpha = look
+    if not cells:
+        return []
+    tested = []
     for algo, env, x, y in cells:
         xs, ys = arms[(algo, env, x)], arms[(algo, env, y)]
-        for stage, n, alpha in _stage(analysis, min(len(xs), len(ys))):
-            looks.setdefault(stage, []).append(_row(algo, env, x, y, xs[:n], ys[:n], stage, alpha,
-                                                    seed))
-    judged: dict[tuple, dict] = {}
-    for stage in sorted(looks):
-        rows = looks[stage]
-        adj = holm(np.array([r["p"] for r in rows]))
-        for r, a in zip(rows, adj):
-            key = (r["algo"], r["env"], r["x"], r["y"])
-            r["p_holm"] = float(a)
-            r["verdict"] = (NOT if a >= r["alpha"] else AHEAD if r["diff"] > 0 else BEHIND)
-            level = r["alpha"] / len(rows)  # Bonferroni's level, Holm's first step
-            need = seeds_for_power(r.pop("_x"), r.pop("_y"), level)
-            r["power_seeds"] = None if need is None else max(need, reachable_seeds(level))
-            if key not in judged or judged[key]["verdict"] == NOT:
-                judged[key] = r
-    for algo, env, x, y in cells:  # planned, with too few seeds for the first stage
-        if (algo, env, x, y) not in judged:
-            n = min(len(arms[(algo, env, x)]), len(arms[(algo, env, y)]))
-            need = (f"stage 1 needs {analysis.stages[0]}" if analysis.stages else "the test needs 2")
-            judged[(algo, env, x, y)] = dict(algo=algo, env=env, x=x, y=y, n_x=n, n_y=n,
-                                             stage=0, verdict=f"no verdict: {need} seeds a side, "
-                                             f"{n} done")
-    rows = pd.DataFrame([judged[c] for c in cells]) if cells else pd.DataFrame()
-    return Family(rows, _notes(sc, analysis, pairs, cells, arms))
+        if min(len(xs), len(ys)) < (n or 2):
+            continue
+        if n is not None:
+            xs, ys = xs[:n], ys[:n]
+        r = _row(algo, env, x, y, xs, ys, stage, alpha, seed, name)
+        want = (planned.get((algo, env, x), len(xs)), planned.get((algo, env, y), len(ys)))
+        if n is None and (len(xs) < want[0] or len(ys) < want[1]):
+            r["verdict"] = f"interim: {len(xs)}/{want[0]} and {len(ys)}/{want[1]} planned seeds"
+            r["p_holm"] = float("nan")
+        tested.append(r)
+    final = [r for r in tested if "verdict" not in r]
+    m = len(cells)
+    for r, a in zip(final, holm(np.array([r["p"] for r in final] + [1.0] * (m - len(final))))):
+        r["p_holm"] = float(a)
+        r["verdict"] = NOT if a >= alpha else AHEAD if r["diff"] > 0 else BEHIND
+    level = alpha / m  # Bonferroni's level, Holm's first step
+    floor = reachable_seeds(level)
+    for r in tested:
+        need = seeds_for_power(r.pop("_x"), r.pop("_y"), level)
+        r["power_seeds"] = None if need is None or floor is None else max(need, floor)
+    return tested
 
 
 def _row(algo: str, env: str, x: str, y: str, xs: np.ndarray, ys: np.ndarray, stage: int,
-         alpha: float, seed: int) -> dict:
+         alpha: float, seed: int, name: str) -> dict:
     d, lo, hi = welch(xs, ys)
     return dict(algo=algo, env=env, x=x, y=y, n_x=len(xs), n_y=len(ys), mean_x=float(xs.mean()),
                 mean_y=float(ys.mean()), diff=d, ci_low=lo, ci_high=hi,
                 p=float(permutation_p(xs, ys, seed=seed)[0]), stage=stage, alpha=alpha,
-                min_p=smallest_p(len(xs), len(ys)), _x=xs, _y=ys)
+                min_p=smallest_p(len(xs), len(ys)), family=name, _x=xs, _y=ys)
 
 
-def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, cells: list, arms: dict) -> list[str]:
+def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame) -> list[str]:
     when = {"before": "declared before the runs", "after": "declared after the runs (post hoc: "
             "chosen knowing the results, so its p-values are descriptive)",
             "none": "not declared in advance: the defaults (every variant against its "
             "algorithm's base)"}[analysis.declared]
     stages = ("" if not analysis.stages else "; stages of " + ", ".join(
         f"{s} seeds at alpha {a:g}" for s, a in zip(analysis.stages, analysis.alphas)))
+    plan = rows[rows.family == "planned"] if len(rows) else rows
     notes = [f"The analysis was {when}. Metric: {analysis.describe_metric()} "
-             f"({analysis.metric}); {len(cells)} comparisons, Holm-corrected over the family at "
-             f"alpha {analysis.alpha:g}{stages}."]
-    if not cells:
+             f"({analysis.metric}); {len(plan)} planned comparisons, Holm-corrected over the "
+             f"family at alpha {analysis.alpha:g}{stages}."]
+    if len(rows) > len(plan):
+        notes.append(f"The {len(rows) - len(plan)} comparisons that --against adds are not in the "
+                     "plan: they form a family of their own (Holm over them alone) and change no "
+                     "planned verdict.")
+    if plan.empty:
         notes.append("No planned comparison has finished runs on both of its arms." if pairs
                      else "No comparison is planned (no base variant, no compare list).")
-        return notes
-    m = len(cells)
-    alpha = analysis.alphas[-1] if analysis.stages else analysis.alpha
-    best = min(smallest_p(len(arms[(a, e, x)]), len(arms[(a, e, y)])) for a, e, x, y in cells)
-    if m * best >= alpha:
-        notes.append(f"At these seed counts the smallest two-sided permutation p is {best:.4f}; "
-                     f"Holm's first step over {m} comparisons needs p < {alpha:g}/{m} = "
-                     f"{alpha / m:.4f}, so no comparison can be called ahead or behind: every "
-                     f"verdict here is 'not distinguishable' by design.")
-    for env, g in sc[sc.algo != "random"].groupby("env", sort=True):
-        groups = [v.value.to_numpy(float) for _, v in g.groupby(["algo", "variant"])]
-        if len(groups) >= 2 and all(len(v) >= 2 for v in groups):
+    elif "min_p" in plan and plan.min_p.notna().any():
+        m, tested = len(plan), plan[plan.min_p.notna()]
+        best, alpha = float(tested.min_p.min()), float(tested.alpha.max())
+        if m * best >= alpha:
+            notes.append(f"At these seed counts the smallest two-sided permutation p is "
+                         f"{best:.4f}; Holm's first step over {m} comparisons needs p < "
+                         f"{alpha:g}/{m} = {alpha / m:.4f}, so no comparison can be called ahead "
+                         f"or behind: every verdict here is 'not distinguishable' by design.")
+    for (algo, env), g in sc[sc.algo != "random"].groupby(["algo", "env"], sort=True):
+        groups = [v.value.to_numpy(float) for _, v in g.groupby("variant")]
+        if len(groups) >= 3 and all(len(v) >= 2 for v in groups):
             try:
                 h, p = stats.kruskal(*groups)
             except ValueError:  # every value equal
                 continue
-            notes.append(f"{env}: Kruskal-Wallis over the {len(groups)} learner arms, H = "
-                         f"{h:.2f}, p = {p:.3f}.")
+            notes.append(f"{env}, {algo.upper()}: Kruskal-Wallis over its {len(groups)} arms, "
+                         f"H = {h:.2f}, p = {p:.3f} (names no pair).")
     return notes
 
 
@@ -268,6 +306,7 @@ def shown(fam: Family, label: Callable[[str, str], str]) -> dict[str, pd.DataFra
     if fam.rows.empty:
         return out
     staged = (fam.rows.stage > 0).any()
+    families = (fam.rows.family != "planned").any()
     for env, g in fam.rows.groupby("env", sort=True):
         rows = []
         for r in g.itertuples():
@@ -276,13 +315,14 @@ def shown(fam: Family, label: Callable[[str, str], str]) -> dict[str, pd.DataFra
             else:
                 cols = [_fmt(r.mean_x), _fmt(r.mean_y),
                         f"{_fmt(r.diff)} [{_fmt(r.ci_low)}, {_fmt(r.ci_high)}]", _p(r.p),
-                        _p(r.p_holm), f"{r.alpha:g}", r.verdict,
+                        "–" if pd.isna(r.p_holm) else _p(r.p_holm), f"{r.alpha:g}", r.verdict,
                         "–" if pd.isna(r.power_seeds) else str(int(r.power_seeds))]
             rows.append([f"{label(r.algo, r.x)} > {label(r.algo, r.y)}", f"{r.n_x} / {r.n_y}",
-                         *cols] + ([f"{r.stage}"] if staged else []))
+                         *cols] + ([f"{r.stage}"] if staged else [])
+                        + ([r.family] if families else []))
         names = ["seeds", "mean X", "mean Y", "X - Y [Welch 95% CI]", "p (permutation)",
                  "p (Holm)", "alpha", "verdict", "seeds a side for 80% power",
-                 *(["stage"] if staged else [])]
+                 *(["stage"] if staged else []), *(["family"] if families else [])]
         t = pd.DataFrame([r[1:] for r in rows], columns=names, index=[r[0] for r in rows])
         out[str(env)] = t
     return out

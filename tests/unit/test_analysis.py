@@ -89,3 +89,8 @@ def test_a_sweep_refuses_a_bad_or_changed_analysis_before_writing(tmp_path):
     with pytest.raises(ConfigError, match="declares another analysis"):
         run_sweep(SweepArgs(file=grid, out=out))
     assert sorted(p.name for p in out.iterdir()) == [analysis.FILE]
+
+
+def test_a_pair_both_ways_is_one_test():
+    with pytest.raises(ConfigError, match="twice"):
+        parse_grid({**GRID, "analysis": {"compare": ["erm > base", "base > erm"]}})

@@ -116,3 +116,44 @@ def test_family_metric_stages_and_verdicts():
     assert any("no comparison can be called ahead or behind" in n for n in fam.notes)
     shown = verdicts.shown(fam, lambda a, v: f"{a}+{v}")
     assert list(shown) == ["E-v0"] and shown["E-v0"].index[0] == "td3+erm > td3+base"
+
+
+def test_unequal_arms_interim_runs_and_a_family_that_never_shrinks():
+    sc, ev = _runs({"base": [0, 1, 2, 3, 4, 5, 6, 7], "erm": [9, 10, 11]})
+    fam = verdicts.family(sc, ev, Analysis("final", (("erm", "base"),)))
+    r = fam.rows.iloc[0]
+    assert (r.n_x, r.n_y) == (3, 8)  # every finished seed of each arm, none cut
+    assert r.p == pytest.approx(1 / math.comb(11, 3))  # {9,10,11} on top is the one extreme split
+    planned = {("td3", "E-v0", "base"): 8, ("td3", "E-v0", "erm"): 5}
+    fam = verdicts.family(sc, ev, Analysis("final", (("erm", "base"),)), planned=planned)
+    assert fam.rows.iloc[0].verdict == "interim: 3/5 and 8/8 planned seeds"
+    # stages: three planned comparisons, only one reaches stage 2; Holm still counts three
+    sc, ev = _runs({"base": list(range(10)), "a": [v + 30 for v in range(10)],
+                    "b": [0, 1, 2, 3, 4], "c": [5, 6, 7, 8, 9]})
+    plan = Analysis("final", (("a", "base"), ("b", "base"), ("c", "base")), 0.05, (5, 10),
+                    (0.01, 0.045))
+    rows = verdicts.family(sc, ev, plan).rows.set_index("x")
+    # 3 x 2/252 = 0.024 >= 0.01 at stage 1; at stage 2 its p is ~1e-4 (20,000 random splits)
+    assert rows.loc["a", "stage"] == 2 and rows.loc["a", "verdict"] == "ahead"
+    assert rows.loc["a", "p_holm"] == pytest.approx(min(1, 3 * rows.loc["a", "p"]))
+    # b and c have five seeds: judged at stage 1 only, and not decided there
+    assert list(rows.loc[["b", "c"], "stage"]) == [1, 1]
+    assert set(rows.loc[["b", "c"], "verdict"]) == {"not distinguishable"}
+
+
+def test_against_pairs_are_a_family_of_their_own():
+    sc, ev = _runs({"base": [0, 1, 2, 3, 4], "erm": [10, 11, 12, 13, 14], "lin": [5, 6, 7, 8, 9]})
+    plan = Analysis("final", (("erm", "base"),), declared="before")
+    alone = verdicts.family(sc, ev, plan).rows
+    both = verdicts.family(sc, ev, plan, extra=[("lin", "erm"), ("base", "erm")]).rows
+    assert list(both.family) == ["planned", "--against"]  # base > erm is erm > base: dropped
+    assert both.iloc[0].p_holm == alone.iloc[0].p_holm == pytest.approx(2 / 252)
+    assert verdicts.reachable_seeds(0.01 / 201) is None  # below the random-split floor: no hang
+
+
+def test_kruskal_wallis_is_per_algorithm():
+    sc1, ev1 = _runs({"base": [0, 1, 2], "erm": [1, 2, 3], "lin": [2, 3, 4]}, algo="td3")
+    sc2, ev2 = _runs({"base": [50, 51, 52], "erm": [51, 52, 53]}, algo="sac")
+    fam = verdicts.family(pd.concat([sc1, sc2]), pd.concat([ev1, ev2]), Analysis())
+    kw = [n for n in fam.notes if "Kruskal" in n]
+    assert len(kw) == 1 and "TD3: Kruskal-Wallis over its 3 arms" in kw[0]
