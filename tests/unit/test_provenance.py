@@ -22,6 +22,9 @@ def test_source_hash_follows_the_package_files(tmp_path):
 
 
 def test_config_json_names_the_code_and_the_cpu(tmp_path):
+    # git's state is read once per process (what was checked out when the code was loaded);
+    # read it now, as a run started now would
+    provenance.git_state.cache_clear()
     results.write_config(tmp_path, {"algo": "td3"}, "n", "base", 3, 1)
     info = json.loads((tmp_path / results.CONFIG).read_text())
     prov = info["provenance"]
