@@ -180,7 +180,7 @@ def test_a_second_writer_is_refused_and_a_stale_lock_taken_over(tmp_path, capsys
     assert "is being written by" in capsys.readouterr().err
     assert snapshot(run) == before
     lock.release()
-    (run / results.LOCK).write_text("ermrl pid 999999 on elsewhere since long ago\n")  # stale
+    (run / results.LOCK).write_text(f"ermrl pid 999999 on {os.uname()[1]} since x\n")  # killed
     assert main(["resume", str(run)]) == 0
     assert results.is_done(run) and not (run / results.LOCK).exists()
 

@@ -7,20 +7,16 @@
     policy.safetensors   the final actor (see policy.py)
     states/step_<t>.npz  evaluation states and Q values (only with --record-states)
     DONE          written last
+    LOCK          who writes the run now, while it does (locks.py)
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
-import fcntl
 import io
 import json
-import os
-import re
 import shutil
-import socket
-import time
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -30,10 +26,12 @@ import numpy as np
 from ermrl.atomic import write_bytes_atomic
 from ermrl.config import SETTINGS_GROUPS, from_dict, to_dict
 from ermrl.errors import RunDirError
+from ermrl.locks import LOCK as LOCK  # a run folder's LOCK is part of its format: callers
+from ermrl.locks import RunLock as RunLock  # name results.LOCK, results.RunLock, results.holder
+from ermrl.locks import holder as holder
 from ermrl.provenance import provenance
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
-LOCK = "LOCK"
 CHECKPOINT = "checkpoint.safetensors"  # written by checkpoint.py (JAX); named here for sweeps
 MANIFEST = "sweep.json"  # a sweep's expected runs, read by the report
 # Fields that say where or how a run is shown, not what it computes: a resume or a rerun sweep
@@ -77,61 +75,6 @@ def check_run_dir(path: Path, overwrite: bool) -> None:
     elif any(p.name != LOCK for p in path.iterdir()):
         raise RunDirError(f"--out '{path}' is not empty and holds no ermrl run; choose an empty "
                           "or new folder")
-
-
-# What a LOCK file says of its holder: written by RunLock, read by holder().
-LOCK_TEXT = "ermrl pid {pid} on {host} since {since}\n"
-LOCK_HOLDER = re.compile(r"ermrl pid (\d+) on (\S+) since ")
-
-
-class RunLock:
-    """One writer per run folder: an exclusive flock on <run>/LOCK. The OS drops the lock when
-    its process dies, so a stale LOCK file left by a killed run is simply taken over; the file's
-    text names the holder for the refusal message."""
-
-    def __init__(self, run_dir: Path, what: str = "written") -> None:
-        self.run_dir, self.fd, self.what = Path(run_dir), -1, what
-
-    def acquire(self) -> RunLock:
-        fd = os.open(self.run_dir / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            holder = os.read(fd, 200).decode(errors="replace").strip() or "another process"
-            os.close(fd)
-            raise RunDirError(f"'{self.run_dir}' is being {self.what} by {holder}; wait for it "
-                              "to finish or stop it first") from None
-        os.ftruncate(fd, 0)
-        stamp = time.strftime("%Y-%m-%d %H:%M:%S")
-        os.write(fd, LOCK_TEXT.format(pid=os.getpid(), host=socket.gethostname(),
-                                      since=stamp).encode())
-        self.fd = fd
-        return self
-
-    def release(self) -> None:
-        if self.fd >= 0:
-            (self.run_dir / LOCK).unlink(missing_ok=True)
-            os.close(self.fd)
-            self.fd = -1
-
-
-def holder(folder: Path) -> str | None:
-    """Who holds `folder`'s LOCK now, as the lock file names them ('ermrl pid N on HOST since
-    T'), or None. The file is read, never locked: a probe that took the lock could make a worker
-    starting at that moment fail. A LOCK left by a killed process on this host names a pid that
-    is gone and counts as free; one written on another host (a shared folder) counts as held."""
-    try:
-        text = (Path(folder) / LOCK).read_text(errors="replace").strip()
-    except OSError:
-        return None
-    if (m := LOCK_HOLDER.match(text)) and m[2] == socket.gethostname():
-        try:
-            os.kill(int(m[1]), 0)
-        except ProcessLookupError:
-            return None
-        except PermissionError:  # alive, another user's
-            pass
-    return text or None
 
 
 def create_run_dir(path: Path, overwrite: bool) -> RunLock:
