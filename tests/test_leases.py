@@ -2,6 +2,7 @@
 LOCK of another host (a shared folder, where flock may not exclude it) counts as held while it is
 renewed, and once stale is taken over in one line, by a run or a sweep, with nothing lost."""
 
+import fcntl
 import os
 import socket
 import time
@@ -50,6 +51,20 @@ def test_a_fresh_foreign_lock_is_refused_and_a_stale_one_taken_over_in_one_line(
     assert results.holder(tmp_path).startswith(f"ermrl pid {os.getpid()} on {socket.gethostname()}")
     lock.release()
     assert not path.exists()
+
+
+def test_a_stale_lock_whose_flock_outlived_its_host_is_replaced_by_a_new_file(tmp_path, capsys):
+    path = foreign_lock(tmp_path, age=NINE_MINUTES)
+    dead = os.open(path, os.O_RDWR)  # as an NFS server keeps a lost client's lock
+    fcntl.flock(dead, fcntl.LOCK_EX)
+    try:
+        lock = results.RunLock(tmp_path).acquire()
+        assert capsys.readouterr().err.count("taking over a stale lock") == 1
+        assert os.stat(path).st_ino != os.fstat(dead).st_ino
+        assert results.holder(tmp_path).startswith(f"ermrl pid {os.getpid()} on ")
+        lock.release()
+    finally:
+        os.close(dead)
 
 
 def test_a_held_lock_is_renewed_and_so_stays_held_for_other_hosts(tmp_path, monkeypatch):
