@@ -1,16 +1,19 @@
 """JAX's compilation cache for ermrl's runs (ermrl.jitcache): where it goes, when it is off, and
 that a run served from it trains exactly as one that compiled everything."""
 
+import json
 import os
 import re
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 
 import numpy as np
 import pytest
 from safetensors.numpy import load_file
 
+from ermrl import jitcache
 from ermrl.executors import child_env
 from ermrl.jitcache import MAX_BYTES, compile_cache_defaults, machine_tag
 from helpers import snapshot
@@ -78,7 +81,7 @@ def test_a_run_from_the_cache_trains_exactly_as_one_that_compiled(tmp_path):
         p = subprocess.run([str(exe), *TINY_TRAIN, "--out", str(tmp_path / name)],
                            capture_output=True, text=True, env=env, timeout=600)
         assert p.returncode == 0, p.stderr
-        return {f.name for f in (cache / machine_tag()).iterdir()}
+        return {f.name for f in (cache / machine_tag()).iterdir()} - {jitcache.INDEX}
 
     first = train("cold")
     programs = {f.rsplit("-", 2)[0] for f in first if f.endswith("-cache")}
@@ -88,6 +91,84 @@ def test_a_run_from_the_cache_trains_exactly_as_one_that_compiled(tmp_path):
     cold, warm = (load_file(tmp_path / d / "policy.safetensors") for d in ("cold", "warm"))
     assert cold.keys() == warm.keys() and all(np.array_equal(cold[k], warm[k]) for k in cold)
     assert without_speed(tmp_path / "cold/train.csv") == without_speed(tmp_path / "warm/train.csv")
+
+
+def test_tilde_and_relative_folders_become_absolute(tmp_path, monkeypatch):
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    env = {"ERMRL_COMPILE_CACHE": "~/x"}
+    assert compile_cache_defaults(env) == tmp_path / "home" / "x" / machine_tag()
+    assert env["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path / "home" / "x" / machine_tag())
+    monkeypatch.chdir(tmp_path)
+    env = {"ERMRL_COMPILE_CACHE": "rel/../cache"}
+    assert compile_cache_defaults(env) == tmp_path / "cache" / machine_tag()
+    assert env["JAX_COMPILATION_CACHE_DIR"] == str(tmp_path / "cache" / machine_tag())
+    assert not (tmp_path / "~").exists()
+
+
+def entries(folder: Path, **files: bytes) -> None:
+    """JAX's files: <key>-cache and its <key>-atime (8 bytes, little-endian ns)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    for key, data in files.items():
+        (folder / f"{key}-cache").write_bytes(data)
+        (folder / f"{key}-atime").write_bytes((1).to_bytes(8, "little"))
+
+
+def test_an_entry_cut_short_is_removed_and_a_good_one_kept(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(jitcache, "_zstd", lambda: None)  # as where no zstd module is installed
+    folder = tmp_path / machine_tag()
+    good = zlib.compress(b"an executable" * 1000)
+    entries(folder, jit_good=good, jit_cut=good[:len(good) // 2],
+            jit_zstd=jitcache.ZSTD_MAGIC + b"a format this process cannot read")
+    (folder / "jit_lost-cache").write_bytes(good)  # killed between JAX's two writes: no -atime
+    env = {"ERMRL_COMPILE_CACHE": str(tmp_path)}
+    assert compile_cache_defaults(env) == folder
+    assert capsys.readouterr().err == (f"ermrl: compile cache: removed 1 unreadable entry from "
+                                       f"{folder}; it is compiled and written anew\n")
+    names = {p.name for p in folder.iterdir()}
+    assert not {"jit_cut-cache", "jit_cut-atime"} & names
+    assert {"jit_good-cache", "jit_zstd-cache", "jit_lost-cache", "jit_lost-atime"} <= names
+    checked = json.loads((folder / jitcache.INDEX).read_text())["checked"]
+    assert sorted(checked) == ["jit_good-cache", "jit_lost-cache"]  # the zstd one is undecided
+    # Checked entries are not read again; an unchecked one is, and said nothing of.
+    monkeypatch.setattr(jitcache, "readable", lambda p: pytest.fail(f"{p} read again")
+                        if p.name in checked else None)
+    assert compile_cache_defaults(env) == folder and capsys.readouterr().err == ""
+    assert (folder / "jit_good-cache").read_bytes() == good
+
+
+def test_a_users_own_cache_folder_is_left_alone(tmp_path, capsys):
+    entries(tmp_path, jit_cut=zlib.compress(b"x" * 1000)[:10])
+    before = snapshot(tmp_path)
+    env = {"JAX_COMPILATION_CACHE_DIR": str(tmp_path)}
+    assert compile_cache_defaults(env) == tmp_path
+    assert snapshot(tmp_path) == before and capsys.readouterr().err == ""
+
+
+def test_a_damaged_entry_is_mended_and_read_by_the_next_run(tmp_path):
+    """One run fills a fresh cache; an entry is cut short as a kill mid-write leaves it; the
+    next run removes it, compiles that program and writes it again; the third reads every
+    entry without a warning."""
+    cache = tmp_path / "cache"
+    env = {k: v for k, v in os.environ.items() if k not in JAX_CACHE_VARS}
+    env["ERMRL_COMPILE_CACHE"] = str(cache)
+    folder = cache / machine_tag()
+
+    def train(name):
+        exe = Path(sys.executable).with_name("ermrl")
+        p = subprocess.run([str(exe), *TINY_TRAIN, "--out", str(tmp_path / name)],
+                           capture_output=True, text=True, env=env, timeout=600)
+        assert p.returncode == 0, p.stderr
+        assert "Error reading persistent compilation cache" not in p.stderr
+        return p.stderr
+
+    assert "compile cache" not in train("first")
+    (entry,) = folder.glob("jit_train_step-*-cache")
+    data = entry.read_bytes()
+    entry.write_bytes(data[:len(data) // 2])
+    assert f"removed 1 unreadable entry from {folder}" in train("second")
+    assert zlib.decompress(entry.read_bytes())  # written anew, whole
+    assert "compile cache" not in train("third")
+    assert (tmp_path / "first/eval.csv").read_bytes() == (tmp_path / "third/eval.csv").read_bytes()
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="reads /proc/cpuinfo")
