@@ -42,10 +42,16 @@ def fill_memory(run, rows: int) -> None:  # type: ignore[no-untyped-def]
 
 
 def steps(run, t0: int, n: int) -> float:  # type: ignore[no-untyped-def]
+    from ermrl.logwindow import LogWindow
+
     start = time.perf_counter()
     for t in range(t0, t0 + n):
         run.step(t)
-    run.window.update(metrics=[], update_steps=[], key_batch=[], sims=[])  # keep it small
+    # keep the windows small (no train.csv row is written here): a fresh one, and the
+    # components' drained
+    run.window = LogWindow(t_start=t0 + n)
+    run.explorer.train_row(n)
+    run.replay.train_row()
     return time.perf_counter() - start
 
 

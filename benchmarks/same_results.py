@@ -2,7 +2,10 @@
 
 Checks out each commit into a temporary worktree and runs the same short runs with each, in this
 venv (the worktree's src/ goes first on PYTHONPATH), on this machine: every algorithm with every
-replay and exploration, resume included. Compares eval.csv and train.csv (less steps_per_sec).
+replay and exploration, resume included, and a checkpoint written by BEFORE resumed by AFTER
+(`td3-erm-hopper-across`, against BEFORE's uninterrupted run: Hopper's episodes end between
+train.csv rows, so the checkpoint holds a partly gathered row). Compares eval.csv and train.csv
+(less steps_per_sec).
 Not golden files in the tests: another CPU may round differently, the same one does not.
 
     python benchmarks/same_results.py BEFORE [AFTER]    # AFTER: the working tree
@@ -63,6 +66,19 @@ def train_all(src: Path, out: Path) -> None:
     subprocess.run([*EXE, "resume", str(cut)], env=env, check=True, capture_output=True)
 
 
+def across(before: Path, after: Path, out: Path) -> None:
+    """BEFORE trains and keeps its last checkpoint; AFTER resumes from it."""
+    cut = out / "td3-erm-hopper-across"
+    flags = ["train", *SHORT, "--algo", "td3", "--erm", "--env", "Hopper-v5",
+             "--checkpoint-every", "500", "--keep-checkpoint", "--out", str(cut)]
+    for tree, args in ((before, flags), (after, ["resume", str(cut)])):
+        env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+        env.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
+                                    "intra_op_parallelism_threads=1")
+        subprocess.run([*EXE, *args], env=env, check=True, capture_output=True)
+        (cut / "DONE").unlink(missing_ok=True)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("before")
@@ -80,15 +96,17 @@ def main() -> int:
         try:
             for label, tree in trees.items():
                 train_all(tree, Path(tmp, f"runs-{label}"))
+            across(trees["before"], trees["after"], Path(tmp, "runs-after"))
         finally:
             for tree in trees.values():
                 if tree != REPO:
                     subprocess.run(["git", "-C", str(REPO), "worktree", "remove", "--force",
                                     str(tree)], capture_output=True)
-        names = [*RUNS, "td3-erm-resumed"]
+        names = [*RUNS, "td3-erm-resumed", "td3-erm-hopper-across"]
         same = 0
         for name in names:
-            b, f = Path(tmp, "runs-before", name), Path(tmp, "runs-after", name)
+            b = Path(tmp, "runs-before", name.replace("-across", ""))
+            f = Path(tmp, "runs-after", name)
             ok = all(without_speed(b / n) == without_speed(f / n) for n in ("eval.csv", "train.csv")
                      if (b / n).exists() or (f / n).exists())
             same += ok

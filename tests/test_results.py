@@ -64,3 +64,12 @@ def test_a_random_run_releases_its_lock(tmp_path):
     d = loop.run(RunConfig(algo="random", env="Pendulum-v1", total_steps=200, eval_every=100,
                            eval_episodes=1, out=tmp_path / "r", progress=False))
     assert results.is_done(d) and not (d / results.LOCK).exists()
+
+
+def test_a_csv_log_refuses_a_value_it_has_no_column_for(tmp_path):
+    """A misspelt column is an error, never a silently dropped value."""
+    with results.CsvLog(tmp_path / "t.csv", ["step", "key_fraction_batch"]) as log:
+        log.row({"step": 1, "key_fraction_batch": 0.25})
+        with pytest.raises(ValueError, match="no column for key_fracton_batch"):
+            log.row({"step": 2, "key_fracton_batch": 0.25})
+    assert (tmp_path / "t.csv").read_text().splitlines() == ["step,key_fraction_batch", "1,0.25"]

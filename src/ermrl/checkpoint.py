@@ -29,7 +29,7 @@ from ermrl import results
 from ermrl.atomic import write_bytes_atomic
 from ermrl.config import RunConfig, from_dict, to_dict
 from ermrl.errors import RunDirError
-from ermrl.logwindow import LogWindow
+from ermrl.logwindow import MOVED, LogWindow
 
 FORMAT = 1
 FILENAME = results.CHECKPOINT
@@ -191,12 +191,26 @@ def load(arrays: dict[str, np.ndarray], meta: dict[str, Any], agent_template: An
     """The Snapshot a checkpoint's (tensors, meta) hold; the agent's leaves are checked against
     a freshly initialised state of the same learner."""
     comp = join(meta["components"], arrays)
+    _hand_on_window(meta["window"], comp)
     return Snapshot(
         step=meta["step"], agent=restore_pytree(agent_template, arrays, "agent"),
         replay=comp["replay"], explorer=comp["explorer"], obs=comp["obs"], rng=meta["rng"],
         env_rng=meta["env_rng"], eval_env_rng=meta["eval_env_rng"], episodes=meta["episodes"],
         last_eval=meta["last_eval"], to_record=meta["to_record"],
         window=LogWindow.restore(meta["window"], arrays), logs=meta["logs"])
+
+
+def _hand_on_window(window: dict[str, Any], comp: dict[str, Any]) -> None:
+    """A checkpoint written before the components kept their own train.csv window holds it in
+    the loop's: give AN2N its key count and similarities and ERM's replay its batches' key
+    shares, so the resumed run writes the row it would have."""
+    if not any(k in window for k in MOVED):
+        return
+    if isinstance(comp["explorer"], dict) and "memory" in comp["explorer"]:  # AN2N
+        comp["explorer"].setdefault("window", {"key_gen": window.get("key_gen", 0),
+                                               "sims": window.get("sims", [])})
+    if isinstance(comp["replay"], dict) and {"key", "non"} <= set(comp["replay"]):  # ERM
+        comp["replay"].setdefault("window", {"key_batch": window.get("key_batch", [])})
 
 
 def saved_step(run_dir: Path) -> str:

@@ -21,7 +21,6 @@ class Stateless:
     evaluation round."""
 
     train_columns: tuple[str, ...] = ()
-    last_sim = float("nan")  # only AN2N measures a similarity
 
     def state(self) -> dict:
         return {}
@@ -33,7 +32,7 @@ class Stateless:
                            q: QFn | None = None) -> None:
         pass
 
-    def train_row(self, key_gen: int, steps: int, sims: list[float]) -> dict:
+    def train_row(self, steps: int) -> dict:
         return {}
 
 
@@ -127,26 +126,34 @@ class AN2N:
         self.gate = KeyGate(cfg, erm)
         self.obs_mean = RunningMean(obs_dim) if cfg.center else None
         self.last_sim = -np.inf
+        # What the next train.csv row reports: steps flagged key and the finite similarities
+        # since the last row (train_row drains them; a checkpoint keeps them).
+        self.key_gen, self.sims = 0, []
 
     def state(self) -> dict:
         s = {"memory": self.memory.state(), "gate": self.gate.state(),
-             "last_sim": float(self.last_sim)}
+             "last_sim": float(self.last_sim),
+             "window": {"key_gen": self.key_gen, "sims": list(self.sims)}}
         return s if self.obs_mean is None else {**s, "obs_mean": self.obs_mean.state()}
 
     def restore(self, s: dict) -> None:
         self.memory.restore(s["memory"])
         self.gate.restore(s["gate"])
         self.last_sim = float(s["last_sim"])
+        w = s.get("window", {"key_gen": 0, "sims": []})
+        self.key_gen, self.sims = int(w["key_gen"]), [float(x) for x in w["sims"]]
         if self.obs_mean is not None:
             self.obs_mean.restore(s["obs_mean"])
 
-    def train_row(self, key_gen: int, steps: int, sims: list[float]) -> dict:
-        """The window's share of steps flagged key and its similarities (finite ones only)."""
-        row = {"key_fraction_generated": key_gen / max(steps, 1),
+    def train_row(self, steps: int) -> dict:
+        """The share of the window's `steps` flagged key and its similarities; starts a new
+        window."""
+        row = {"key_fraction_generated": self.key_gen / max(steps, 1),
                "dilemma_size": len(self.memory)}
-        sims = [s for s in sims if np.isfinite(s)]  # checkpoints before 2026-12-16 kept -inf
+        sims = [s for s in self.sims if np.isfinite(s)]  # checkpoints before 2026-12-16 kept -inf
         if sims:
             row.update(sim_mean=float(np.mean(sims)), sim_max=float(np.max(sims)))
+        self.key_gen, self.sims = 0, []
         return row
 
     def _center(self, x: np.ndarray) -> np.ndarray:
@@ -160,6 +167,9 @@ class AN2N:
             self.obs_mean.update(obs)
         self.last_sim = self.similarity(obs)
         key = self.gate(self.last_sim, progress)
+        self.key_gen += int(key)
+        if np.isfinite(self.last_sim):
+            self.sims.append(self.last_sim)
         c = self.cfg
         if self.stochastic:  # SAC: scale the behaviour std (spec 3.5)
             k = c.sac_key_scale if key else c.sac_nonkey_scale

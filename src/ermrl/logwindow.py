@@ -14,7 +14,10 @@ import numpy as np
 
 from ermrl.types import Explorer, Replay
 
-SAVED = ("update_steps", "key_batch", "key_gen", "sims", "returns", "t_start")
+SAVED = ("update_steps", "returns", "t_start")
+# What checkpoints of format 1 before 2026-12-18 kept here and a component now keeps itself
+# (AN2N: key_gen, sims; ERM's replay: key_batch): checkpoint.load hands them on.
+MOVED = ("key_batch", "key_gen", "sims")
 
 
 @dataclass
@@ -24,12 +27,6 @@ class LogWindow:
     metrics: list[dict[str, Any]] = field(default_factory=list)
     """Each update's metrics (device scalars until read)."""
     update_steps: list[int] = field(default_factory=list)
-    key_batch: list[float] = field(default_factory=list)
-    """Each update's share of rows from ERM's key buffer."""
-    key_gen: int = 0
-    """Env steps flagged key."""
-    sims: list[float] = field(default_factory=list)
-    """AN2N's similarity of each state acted in."""
     returns: list[float] = field(default_factory=list)
     """Returns of the episodes that ended."""
     t0: float = field(default_factory=time.perf_counter)
@@ -42,16 +39,19 @@ class LogWindow:
         return {k: np.array([np.asarray(m[k]) for m in rows]) for k in rows[0]} if rows else {}
 
     def row(self, t: int, episodes: int, stacked: dict[str, np.ndarray], explorer: Explorer,
-            replay: Replay) -> dict[str, Any]:
+            replay: Replay, updates: bool = False) -> dict[str, Any]:
+        """The generic fields, then the explorer's and the replay's own (each drains its
+        window); `updates`: the count of updates, a column only when a step has several."""
         steps = t - self.t_start
         row: dict[str, Any] = {"step": t, "episodes": episodes,
                                "steps_per_sec": steps / max(time.perf_counter() - self.t0, 1e-9)}
         if self.returns:
             row["episode_return"] = float(np.mean(self.returns))
         row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
-        row["updates"] = len(self.update_steps)  # written only where the header has it
-        row.update(explorer.train_row(self.key_gen, steps, self.sims))
-        row.update(replay.train_row(self.key_batch))
+        if updates:
+            row["updates"] = len(self.update_steps)
+        row.update(explorer.train_row(steps))
+        row.update(replay.train_row())
         return row
 
     def state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:

@@ -156,8 +156,6 @@ class Run:
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
-        if np.isfinite(self.explorer.last_sim):  # only AN2N measures one
-            self.window.sims.append(self.explorer.last_sim)
         return action, key
 
     def act(self, t: int) -> tuple[np.ndarray, bool]:
@@ -173,7 +171,6 @@ class Run:
               key: bool) -> None:
         # Truncation stores the real final observation and terminated = 0, so it bootstraps.
         self.replay.add(Transition(self.obs, action, reward, next_obs, terminated, key))
-        self.window.key_gen += int(key)
 
     def advance(self, reward: float, next_obs: np.ndarray, episode_end: bool) -> None:
         self.ep_return += reward
@@ -217,7 +214,6 @@ class Run:
             self.replay.update_priorities(sample.index, np.asarray(td))
         self.window.metrics.append(metrics)
         self.window.update_steps.append(t)
-        self.window.key_batch.append(float(sample.from_key.mean()))
 
     def update(self, t: int) -> None:
         self.learn(t, self.draw(t))
@@ -231,7 +227,8 @@ class Run:
     # -- logging ---------------------------------------------------------------------------------
     def log_train(self, t: int) -> None:
         stacked = self.check_finite()
-        row = self.window.row(t, self.episodes, stacked, self.explorer, self.replay)
+        row = self.window.row(t, self.episodes, stacked, self.explorer, self.replay,
+                              updates=self.cfg.updates_per_step > 1)
         self.window = LogWindow(t_start=t)
         self.train_log.row(row)
         if self.tb is not None:

@@ -186,7 +186,8 @@ def is_done(run_dir: Path) -> bool:
 
 
 class CsvLog:
-    """Append-only CSV with a fixed header; each row is flushed so a crash loses at most one.
+    """Append-only CSV with a fixed header; each row is flushed so a crash loses at most one. A
+    value for a column the header lacks is an error, never dropped.
 
     `truncate_to` (a resume) first cuts the file back to the byte offset a checkpoint recorded,
     so rows written after that checkpoint are written again, never twice."""
@@ -197,11 +198,14 @@ class CsvLog:
             with path.open("r+b") as f:
                 f.truncate(truncate_to)
         self.file = path.open("a", newline="")
-        self.writer = csv.DictWriter(self.file, columns, extrasaction="ignore")
+        self.writer = csv.DictWriter(self.file, columns)
         if self.file.tell() == 0:
             self.writer.writeheader()
 
     def row(self, values: dict[str, Any]) -> None:
+        if unknown := sorted(set(values) - set(self.columns)):
+            raise ValueError(f"{self.file.name} has no column for {', '.join(unknown)}: a "
+                             "component returned a value it did not declare in train_columns")
         self.writer.writerow({k: _fmt(v) for k, v in values.items()})
         self.file.flush()
 

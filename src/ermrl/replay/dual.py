@@ -25,8 +25,8 @@ class LoopHooks:
     def start_phase(self, k_total: int) -> None:
         """ERE's episodic mode: the k_total updates of the episode that just ended begin."""
 
-    def train_row(self, key_batch: list[float]) -> dict:
-        """This replay's train.csv values; key_batch: each update's share of key rows."""
+    def train_row(self) -> dict:
+        """This replay's train.csv values since the last row (the call starts a new window)."""
         return {}
 
 
@@ -95,14 +95,16 @@ class DualReplay(LoopHooks):
     prioritised = False
     train_columns = ("key_fraction_batch", "key_buffer_size", "non_key_buffer_size")
 
-    def train_row(self, key_batch: list[float]) -> dict:
+    def train_row(self) -> dict:
         row: dict = {"key_buffer_size": len(self.key), "non_key_buffer_size": len(self.non)}
-        if key_batch:
-            row["key_fraction_batch"] = float(np.mean(key_batch))
+        if self.key_batch:
+            row["key_fraction_batch"] = float(np.mean(self.key_batch))
+        self.key_batch = []
         return row
 
     def __init__(self, key: Storage, non: Storage, sampler: RankFn, cfg: ERMConfig) -> None:
         self.key, self.non, self.sampler, self.cfg = key, non, sampler, cfg
+        self.key_batch: list[float] = []  # each batch's share of key rows since the last row
 
     def __len__(self) -> int:
         return len(self.key) + len(self.non)
@@ -111,11 +113,13 @@ class DualReplay(LoopHooks):
         (self.key if tr.key else self.non).add(tr)
 
     def state(self) -> dict:
-        return {"key": self.key.state(), "non": self.non.state()}
+        return {"key": self.key.state(), "non": self.non.state(),
+                "window": {"key_batch": list(self.key_batch)}}
 
     def restore(self, s: dict) -> None:
         self.key.restore(s["key"])
         self.non.restore(s["non"])
+        self.key_batch = [float(x) for x in s.get("window", {}).get("key_batch", [])]
 
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
         n1 = key_count(self.cfg, progress, n, len(self.key), len(self.non))
@@ -127,6 +131,7 @@ class DualReplay(LoopHooks):
         batch = Batch(*(np.concatenate(cols) for cols in zip(*(p[:5] for p in parts))))
         mask = np.zeros(n, bool)
         mask[:n1] = True
+        self.key_batch.append(float(mask.mean()))
         return Sample(batch, np.concatenate(slots), mask)
 
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:

@@ -84,7 +84,7 @@ class _AN2N(_Ermrl):
         self.explorer: AN2N | None = None
         self.explorer_rng: np.random.Generator | None = None
         self._an2n_env: gym.Env | None = None
-        self._an2n_rounds, self._keys_made, self._steps_made = 0, 0, 0
+        self._an2n_rounds, self._steps_made = 0, 0
         self._keys = np.zeros(1, bool)
         super().__init__(policy, env, *args, **kwargs)
 
@@ -134,7 +134,6 @@ class _AN2N(_Ermrl):
     def _store_transition(self, replay_buffer: Any, *args: Any) -> None:
         if isinstance(replay_buffer, ErmrlReplayBuffer):
             replay_buffer.next_keys = self._keys
-        self._keys_made += int(self._keys.sum())
         self._steps_made += len(self._keys)
         super()._store_transition(replay_buffer, *args)
 
@@ -179,8 +178,11 @@ class _AN2N(_Ermrl):
             lambda s, a: self._q(s, scale(np.asarray(a))))
         self.logger.record("an2n/eval_return", float(np.mean(episode_returns(episodes))))
         self.logger.record("an2n/dilemma_size", len(self.explorer.memory))
-        self.logger.record("an2n/key_fraction", self._keys_made / max(self._steps_made, 1))
-        self._keys_made = self._steps_made = 0
+        row = self.explorer.train_row(self._steps_made)  # drains the explorer's window
+        self.logger.record("an2n/key_fraction", row["key_fraction_generated"])
+        if "sim_mean" in row:
+            self.logger.record("an2n/sim_mean", row["sim_mean"])
+        self._steps_made = 0
 
 
 class ERMTD3(_AN2N, TD3):

@@ -156,6 +156,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
         if len(self.replay) == 0:
             raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
         s = self.replay.sample(batch_size, self.rng, self.progress)
+        self.replay.train_row()  # SB3 logs no train.csv: the replay's window is dropped
         self.last_index, self.last_from_key = s.index, s.from_key
         b, shape = s.batch, (batch_size, *self.obs_shape)
         self.last_weights = None if b.weight is None else self.to_torch(b.weight[:, None])
