@@ -11,7 +11,7 @@ import csv
 import pytest
 
 from ermrl import loop
-from ermrl.config import RunConfig
+from ermrl.config import ERMConfig, RunConfig
 
 SOLVED = -300.0
 FINAL_FLOOR = -900.0  # the untrained policy scores about -1600, a random one about -1250
@@ -31,15 +31,18 @@ def test_pendulum(tmp_path, algo):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("replay", ["per", "lap", "pal", "ere", "cer", "erm"])
+@pytest.mark.parametrize("replay", ["per", "lap", "pal", "ere", "cer", "erm", "erm-per"])
 def test_pendulum_with_each_replay(tmp_path, replay):
-    """SAC learns Pendulum-v1 in 6000 steps with every replay baseline (spec section 10) and with
-    ERM (AN2N's exploration, the default gate and coefficients); 64x64 networks keep the runs
-    short (seed 0: -120 or better at 4000 steps with each)."""
-    explore = "an2n" if replay == "erm" else "gaussian"
-    cfg = RunConfig(algo="sac", env="Pendulum-v1", replay=replay, explore=explore, total_steps=6000,
+    """SAC learns Pendulum-v1 in 6000 steps with every replay baseline (spec section 10), with
+    ERM (AN2N's exploration, the default gate and coefficients) and with ERM sampling each of its
+    buffers by PER's priorities (`erm-per`); 64x64 networks keep the runs short (seed 0: -120 or
+    better at 4000 steps with each)."""
+    kind, _, within = replay.partition("-")
+    explore = "an2n" if kind == "erm" else "gaussian"
+    cfg = RunConfig(algo="sac", env="Pendulum-v1", replay=kind, explore=explore, total_steps=6000,
                     warmup_steps=1000, eval_every=2000, eval_episodes=10, seed=0,
-                    hidden_sizes=(64, 64), out=tmp_path / replay, progress=False)
+                    hidden_sizes=(64, 64), out=tmp_path / replay, progress=False,
+                    erm=ERMConfig(within_buffer=within or "linear"))
     rows = list(csv.DictReader((loop.run(cfg) / "eval.csv").open()))
     returns = [float(r["mean_return"]) for r in rows]
     assert returns[0] < -900

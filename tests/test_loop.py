@@ -21,7 +21,7 @@ from ermrl.config import (
     to_dict,
 )
 from ermrl.explore import AN2N, make_explorer
-from ermrl.replay import DualReplay, make_replay
+from ermrl.replay import DualReplay, ReplaySettings, make_replay
 from helpers import tiny
 
 
@@ -59,7 +59,7 @@ def test_routing_warmup_and_eval_protocol(tmp_path):
     cfg = tiny(tmp_path / "r", algo="td3", env="Hopper-v5", replay="erm", explore="an2n",
                total_steps=900, an2n=AN2NConfig(gate="threshold", tau_sim=0.5))
     obs_dim, act_dim = 11, 3  # Hopper-v5
-    replay = RecordedReplay(make_replay(cfg, obs_dim, act_dim))
+    replay = RecordedReplay(make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg)))
     explorer = RecordedExplorer(make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise,
                                               obs_dim, False, cfg.gamma))
     run = loop.run(cfg, replay=replay, explorer=explorer)

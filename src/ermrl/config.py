@@ -113,8 +113,9 @@ class ERMConfig:
 
     two_buffers: bool = True
     """Keep key and non-key transitions apart; off gives one buffer (ablation)."""
-    within_buffer: Literal["linear", "uniform"] = "linear"
-    """How ranks are drawn inside each buffer."""
+    within_buffer: Literal["linear", "uniform", "per", "lap"] = "linear"
+    """How each buffer samples: by recency rank (linear, uniform), or by priority (per, lap:
+    a sum tree per buffer, with the per/lap settings)."""
     key_capacity: int = checked(1_000_000, POSITIVE)
     """Capacity of the key buffer."""
     non_capacity: int = checked(1_000_000, POSITIVE)
@@ -319,7 +320,9 @@ class RunConfig:
     def critic_loss(self) -> Literal["mse", "huber", "pal"]:
         """LAP trains its critics with a Huber loss and PAL with its own; every other replay
         with (importance-weighted) squared TD error."""
-        return {"lap": "huber", "pal": "pal"}.get(self.replay, "mse")  # type: ignore[return-value]
+        erm_lap = self.replay == "erm" and self.erm.within_buffer == "lap"
+        return "huber" if erm_lap else {"lap": "huber", "pal": "pal"}.get(  # type: ignore[return-value]
+            self.replay, "mse")
 
     @property
     def updates_per_episode(self) -> bool:
@@ -338,9 +341,10 @@ class RunConfig:
             g.add("erm")  # AN2N's key schedule (prt_start, prt_end) lives in erm
         if self.explore == "an2n":
             g.add("an2n")
-        if self.replay == "per" or (self.replay == "cer" and self.cer.base == "per"):
+        within = self.erm.within_buffer if self.replay == "erm" else None
+        if self.replay == "per" or within == "per" or (self.replay == "cer" and self.cer.base == "per"):
             g.add("per")
-        if self.replay in ("lap", "pal"):
+        if self.replay in ("lap", "pal") or within == "lap":
             g.add("lap")
         g |= {self.replay} & {"ere", "cer"}
         return frozenset(g)

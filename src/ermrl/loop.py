@@ -26,7 +26,7 @@ from ermrl.explore import make_explorer
 from ermrl.logwindow import LogWindow
 from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
-from ermrl.replay import make_replay
+from ermrl.replay import ReplaySettings, make_replay
 from ermrl.threads import held_core
 from ermrl.types import Explorer, Replay, Sample, Transition
 
@@ -79,7 +79,8 @@ class Run:
         cfg = self.cfg
         self.agent = make_agent(cfg, obs_dim, self.act_dim)
         # `is None`, not `or`: an empty replay is falsy
-        self.replay: Replay = make_replay(cfg, obs_dim, self.act_dim) if replay is None else replay
+        self.replay: Replay = make_replay(cfg.replay, obs_dim, self.act_dim,
+                                          ReplaySettings.of(cfg)) if replay is None else replay
         self.explorer: Explorer = explorer if explorer is not None else make_explorer(
             cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim, self.agent.stochastic,
             cfg.gamma)

@@ -16,6 +16,7 @@ from ermrl.replay import (
     CombinedReplay,
     EREReplay,
     PrioritizedReplay,
+    ReplaySettings,
     SingleReplay,
     Storage,
     Transition,
@@ -308,7 +309,7 @@ def test_cer_puts_the_newest_transition_last_in_every_batch():
 
 def test_cer_over_per_gives_the_newest_weight_one_and_updates_its_priority():
     cfg = RunConfig(replay="cer", cer=CERConfig(base="per"), buffer_size=100)
-    r = make_replay(cfg, 1, 1)
+    r = make_replay(cfg.replay, 1, 1, ReplaySettings.of(cfg))
     add(r, 20)
     s = r.sample(10, np.random.default_rng(17), 0.5)
     assert s.batch.weight[-1] == 1.0 and s.index[-1] == 19 and r.prioritised
@@ -321,7 +322,7 @@ def test_cer_over_per_gives_the_newest_weight_one_and_updates_its_priority():
 def test_replay_state_round_trip_continues_the_same_samples(replay):
     cfg = RunConfig(replay=replay, buffer_size=64, ere=EREConfig(c_min=10),
                     cer=CERConfig(base="per"))
-    a = make_replay(cfg, 1, 1)
+    a = make_replay(cfg.replay, 1, 1, ReplaySettings.of(cfg))
     add(a, 100)  # wraps around
     if replay == "ere":
         a.start_phase(30)
@@ -329,7 +330,7 @@ def test_replay_state_round_trip_continues_the_same_samples(replay):
     for _ in range(5):
         s = a.sample(16, rng, 0.3)
         a.update_priorities(s.index, rng.exponential(size=16))
-    b = make_replay(cfg, 1, 1)
+    b = make_replay(cfg.replay, 1, 1, ReplaySettings.of(cfg))
     b.restore(a.state())
     r1, r2 = np.random.default_rng(19), np.random.default_rng(19)
     for _ in range(5):

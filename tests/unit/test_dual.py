@@ -95,3 +95,35 @@ def test_uniform_within_buffer_option():
     batch, _, _ = DualReplay(key, non, uniform, CFG).sample(100_000, np.random.default_rng(0), 0.5)
     counts = np.bincount(batch.reward.astype(int), minlength=100)
     assert counts.min() > 800 and counts.max() < 1200
+
+
+def test_each_buffer_samples_with_a_sampler_of_its_own():
+    """ERM with PER inside each buffer: a row's index names its buffer, its TD error reaches that
+    buffer's sum tree, and a high-priority row of each buffer is drawn more than its share."""
+    from ermrl.config import ERMConfig
+    from ermrl.replay import ReplaySettings, erm_replay
+
+    r = erm_replay(1, 1, ReplaySettings(erm=ERMConfig(within_buffer="per", key_capacity=10,
+                                                      non_capacity=20)))
+    assert isinstance(r, DualReplay) and r.prioritised
+    for i in range(30):
+        r.add(Transition(np.array([i], np.float32), np.zeros(1, np.float32), 0.0,
+                         np.zeros(1, np.float32), False, key=i < 10))
+    rng = np.random.default_rng(0)
+    s = r.sample(100, rng, 0.5)
+    assert s.batch.weight is not None and s.batch.weight.shape == (100,)
+    assert (s.index[s.from_key] < 10).all() and (s.index[~s.from_key] >= 10).all()
+    r.update_priorities(np.array([3, 10 + 7]), np.array([50.0, 50.0]))  # key slot 3, non slot 7
+    draws = [r.sample(100, rng, 0.5) for _ in range(200)]
+    key = np.concatenate([d.batch.obs[d.from_key, 0] for d in draws])
+    non = np.concatenate([d.batch.obs[~d.from_key, 0] for d in draws])
+    # leaves (50 + 1e-6)^0.6 = 10.46 against 1 for the others: 10.46 / 19.46 = 0.54 of the key
+    # rows (uniform: 0.1), 10.46 / 29.46 = 0.36 of the non-key rows (uniform: 0.05)
+    assert abs(np.mean(key == 3) - 0.537) < 0.05 and abs(np.mean(non == 17) - 0.355) < 0.03
+    restored = erm_replay(1, 1, ReplaySettings(erm=ERMConfig(within_buffer="per", key_capacity=10,
+                                                             non_capacity=20)))
+    restored.restore(r.state())
+    a = r.sample(64, np.random.default_rng(1), 0.5)
+    b = restored.sample(64, np.random.default_rng(1), 0.5)
+    np.testing.assert_array_equal(a.index, b.index)
+    np.testing.assert_array_equal(a.batch.weight, b.batch.weight)

@@ -1,6 +1,8 @@
 """Replay: storage (ring arrays) x sampler x mixing (one buffer, ERM's key/non-key pair, or the
 newest transition appended). A sampler is a rank function (uniform, linear) or a stateful
-`Sampler` (PER and LAP: `PrioritySampler`; ERE: `RecentSampler`) under one `SingleReplay`.
+`Sampler` (PER and LAP: `PrioritySampler`; ERE: `RecentSampler`), under one `SingleReplay` or
+under each of ERM's two buffers (`erm.within_buffer`: uniform, linear, per, lap). `make_replay`
+builds from the settings groups (`ReplaySettings`), not a whole RunConfig.
 
 Every replay has `add(Transition)`, `sample(n, rng, progress) -> Sample`, `update_priorities(
 slots, td_abs)` (a no-op unless `prioritised`), `state()`/`restore()` and `len()`.
@@ -8,7 +10,9 @@ slots, td_abs)` (a no-op unless `prioritised`), `state()`/`restore()` and `len()
 
 from __future__ import annotations
 
-from ermrl.config import RunConfig
+from typing import NamedTuple
+
+from ermrl.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig, RunConfig
 from ermrl.replay.dual import DualReplay, SingleReplay, key_count, key_fraction
 from ermrl.replay.prioritized import (
     PrioritizedReplay,
@@ -25,36 +29,71 @@ from ermrl.types import Transition
 Replay = SingleReplay | DualReplay | CombinedReplay
 
 
-def _per(cfg: RunConfig, storage: Storage) -> SingleReplay:
-    p = cfg.per
-    beta = annealed_beta(p.beta0, p.beta_end, cfg.warmup_steps / cfg.total_steps)
-    return PrioritizedReplay(storage, per_priority(p.alpha, p.eps), beta, p.weight_norm)
+class ReplaySettings(NamedTuple):
+    """The settings groups a replay is built from: a RunConfig's (`of`), or anyone's own
+    (ermrl.sb3's buffers)."""
+
+    buffer_size: int = 1_000_000
+    warmup_fraction: float = 0.0
+    """warmup_steps / total_steps: PER's beta anneals from the first update."""
+    erm: ERMConfig = ERMConfig()
+    per: PERConfig = PERConfig()
+    lap: LAPConfig = LAPConfig()
+    ere: EREConfig = EREConfig()
+    cer: CERConfig = CERConfig()
+
+    @classmethod
+    def of(cls, cfg: RunConfig) -> ReplaySettings:
+        return cls(cfg.buffer_size, cfg.warmup_steps / cfg.total_steps, cfg.erm, cfg.per, cfg.lap,
+                   cfg.ere, cfg.cer)
 
 
-def make_replay(cfg: RunConfig, obs_dim: int, act_dim: int) -> Replay:
-    """The replay that `cfg.replay` names."""
-    if cfg.replay == "erm":
-        sampler = SAMPLERS[cfg.erm.within_buffer]
-        if not cfg.erm.two_buffers:  # ablation: AN2N exploration, one buffer
-            return SingleReplay(Storage(cfg.erm.non_capacity, obs_dim, act_dim), sampler)
-        return DualReplay(Storage(cfg.erm.key_capacity, obs_dim, act_dim),
-                          Storage(cfg.erm.non_capacity, obs_dim, act_dim), sampler, cfg.erm)
-    storage = Storage(cfg.buffer_size, obs_dim, act_dim)
-    if cfg.replay == "per":
-        return _per(cfg, storage)
-    if cfg.replay == "lap":
-        return PrioritizedReplay(storage, lap_priority(cfg.lap.alpha, cfg.lap.min_priority))
-    if cfg.replay == "ere":
-        return EREReplay(storage, cfg.ere)
-    if cfg.replay == "cer":
-        base = _per(cfg, storage) if cfg.cer.base == "per" else \
-            SingleReplay(storage, SAMPLERS[cfg.cer.base])
-        return CombinedReplay(base, extra=cfg.cer.total == "bs+1")
+def sampler(kind: str, capacity: int, s: ReplaySettings) -> Sampler | RankFn:
+    """A buffer's sampler: a rank function (uniform, linear) or a sum tree of its own (per,
+    lap), fresh for every buffer that asks."""
+    if kind == "per":
+        p = s.per
+        return PrioritySampler(capacity, per_priority(p.alpha, p.eps),
+                               annealed_beta(p.beta0, p.beta_end, s.warmup_fraction),
+                               p.weight_norm)
+    if kind == "lap":
+        return PrioritySampler(capacity, lap_priority(s.lap.alpha, s.lap.min_priority))
+    return SAMPLERS[kind]
+
+
+def erm_replay(obs_dim: int, act_dim: int, s: ReplaySettings,
+               cap: int | None = None) -> SingleReplay | DualReplay:
+    """ERM's key and non-key buffers (at most `cap` rows each), each with `within_buffer`'s
+    sampler; one buffer when `two_buffers` is off."""
+    c = s.erm
+    key_n, non_n = (min(cap, c.key_capacity), min(cap, c.non_capacity)) if cap else (
+        c.key_capacity, c.non_capacity)
+    if not c.two_buffers:  # ablation: AN2N exploration, one buffer
+        return SingleReplay(Storage(non_n, obs_dim, act_dim), sampler(c.within_buffer, non_n, s))
+    return DualReplay(Storage(key_n, obs_dim, act_dim), Storage(non_n, obs_dim, act_dim),
+                      (sampler(c.within_buffer, key_n, s), sampler(c.within_buffer, non_n, s)), c)
+
+
+def make_replay(kind: str, obs_dim: int, act_dim: int, s: ReplaySettings | None = None) -> Replay:
+    """The replay that `kind` (RunConfig.replay) names, from its settings groups (default:
+    every group's defaults)."""
+    s = ReplaySettings() if s is None else s
+    if kind == "erm":
+        return erm_replay(obs_dim, act_dim, s)
+    storage = Storage(s.buffer_size, obs_dim, act_dim)
+    if kind in ("per", "lap"):
+        return SingleReplay(storage, sampler(kind, s.buffer_size, s))
+    if kind == "ere":
+        return EREReplay(storage, s.ere)
+    if kind == "cer":
+        base = SingleReplay(storage, sampler(s.cer.base, s.buffer_size, s))
+        return CombinedReplay(base, extra=s.cer.total == "bs+1")
     # uniform, linear, and pal (uniform sampling; its correction lives in the critic loss)
-    return SingleReplay(storage, SAMPLERS.get(cfg.replay, uniform))
+    return SingleReplay(storage, SAMPLERS.get(kind, uniform))
 
 
 __all__ = ["SAMPLERS", "CombinedReplay", "DualReplay", "EREReplay", "PrioritizedReplay",
-           "PrioritySampler", "RankFn", "RankSampler", "RecentSampler", "Replay", "Sampler",
-           "SingleReplay", "Storage", "Transition", "annealed_beta", "ere_window", "key_count",
-           "key_fraction", "lap_priority", "linear", "make_replay", "per_priority", "uniform"]
+           "PrioritySampler", "RankFn", "RankSampler", "RecentSampler", "Replay", "ReplaySettings",
+           "Sampler", "SingleReplay", "Storage", "Transition", "annealed_beta", "ere_window",
+           "erm_replay", "key_count", "key_fraction", "lap_priority", "linear", "make_replay",
+           "per_priority", "sampler", "uniform"]

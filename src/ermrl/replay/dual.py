@@ -90,10 +90,22 @@ def key_count(cfg: ERMConfig, progress: float, batch: int, n_key: int, n_non: in
 
 
 class DualReplay(LoopHooks):
-    """ERM: key and non-key ring buffers; a batch is `key_count` key rows then the non-key rows."""
+    """ERM: key and non-key ring buffers, each with a sampler of its own (a rank function, or a
+    stateful Sampler: PER's or LAP's sum tree); a batch is `key_count` key rows, then the
+    non-key rows. A non-key row's index is its slot plus the key buffer's capacity, so that
+    `update_priorities` finds each row's buffer from the index alone."""
 
-    prioritised = False
     train_columns = ("key_fraction_batch", "key_buffer_size", "non_key_buffer_size")
+
+    def __init__(self, key: Storage, non: Storage,
+                 samplers: RankFn | tuple[Sampler | RankFn, Sampler | RankFn],
+                 cfg: ERMConfig) -> None:
+        self.key, self.non, self.cfg = key, non, cfg
+        pair = samplers if isinstance(samplers, tuple) else (samplers, samplers)
+        self.samplers: tuple[Sampler, Sampler] = tuple(  # type: ignore[assignment]
+            s if hasattr(s, "sample") else RankSampler(s) for s in pair)
+        self.prioritised = any(s.prioritised for s in self.samplers)
+        self.key_batch: list[float] = []  # each batch's share of key rows since the last row
 
     def train_row(self) -> dict:
         row: dict = {"key_buffer_size": len(self.key), "non_key_buffer_size": len(self.non)}
@@ -102,37 +114,59 @@ class DualReplay(LoopHooks):
         self.key_batch = []
         return row
 
-    def __init__(self, key: Storage, non: Storage, sampler: RankFn, cfg: ERMConfig) -> None:
-        self.key, self.non, self.sampler, self.cfg = key, non, sampler, cfg
-        self.key_batch: list[float] = []  # each batch's share of key rows since the last row
-
     def __len__(self) -> int:
         return len(self.key) + len(self.non)
 
     def add(self, tr: Transition) -> None:
-        (self.key if tr.key else self.non).add(tr)
+        store, sampler = (self.key, self.samplers[0]) if tr.key else (self.non, self.samplers[1])
+        slot = store.ptr
+        store.add(tr)
+        sampler.on_add(slot)
 
     def state(self) -> dict:
-        return {"key": self.key.state(), "non": self.non.state(),
-                "window": {"key_batch": list(self.key_batch)}}
+        # The storages under the keys checkpoints have always had; a sampler's own state
+        # (PER's leaves) beside them only where it has one.
+        s = {"key": self.key.state(), "non": self.non.state(),
+             "window": {"key_batch": list(self.key_batch)}}
+        for name, sampler in zip(("key_sampler", "non_sampler"), self.samplers):
+            if own := sampler.state():
+                s[name] = own
+        return s
 
     def restore(self, s: dict) -> None:
         self.key.restore(s["key"])
         self.non.restore(s["non"])
+        for name, sampler in zip(("key_sampler", "non_sampler"), self.samplers):
+            if name in s:
+                sampler.restore(s[name])
         self.key_batch = [float(x) for x in s.get("window", {}).get("key_batch", [])]
 
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
         n1 = key_count(self.cfg, progress, n, len(self.key), len(self.non))
-        parts, slots = [], []
-        for store, m in ((self.key, n1), (self.non, n - n1)):
+        parts, slots, weights = [], [], []
+        for store, sampler, m, offset in ((self.key, self.samplers[0], n1, 0),
+                                          (self.non, self.samplers[1], n - n1, self.key.capacity)):
             if m > 0:
-                slots.append(store.slots(self.sampler(len(store), m, rng)))
-                parts.append(store.gather_slots(slots[-1]))
-        batch = Batch(*(np.concatenate(cols) for cols in zip(*(p[:5] for p in parts))))
+                got, w = sampler.sample(store, m, rng, progress)
+                slots.append(got + offset)
+                parts.append(store.gather_slots(got))
+                weights.append(w)
+        batch = Batch(*(np.concatenate(cols) for cols in zip(*(p[:5] for p in parts))),
+                      weight=None if weights[0] is None else np.concatenate(weights))
         mask = np.zeros(n, bool)
         mask[:n1] = True
         self.key_batch.append(float(mask.mean()))
         return Sample(batch, np.concatenate(slots), mask)
 
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
-        pass
+        if not self.prioritised:
+            return
+        non = index >= self.key.capacity
+        for sampler, rows, offset in ((self.samplers[0], ~non, 0),
+                                      (self.samplers[1], non, self.key.capacity)):
+            if rows.any():
+                sampler.update(index[rows] - offset, td_abs[rows])
+
+    def start_phase(self, k_total: int) -> None:
+        for sampler in self.samplers:
+            sampler.start_phase(k_total)

@@ -27,17 +27,15 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from ermrl.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig
 from ermrl.replay import (
-    SAMPLERS,
     CombinedReplay,
-    DualReplay,
     EREReplay,
-    PrioritizedReplay,
+    ReplaySettings,
     SingleReplay,
     Storage,
     Transition,
     annealed_beta,
-    lap_priority,
-    per_priority,
+    erm_replay,
+    sampler,
 )
 
 PRIORITISED_ALGOS = "ermrl.sb3.PERTD3, PERSAC or PERDDPG"
@@ -178,7 +176,8 @@ class LinearReplayBuffer(ErmrlReplayBuffer):
     """One buffer, recency-weighted: P(rank r from the newest) = (2n - 2r - 1) / n^2."""
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int) -> Any:
-        return SingleReplay(Storage(capacity, obs_dim, act_dim), SAMPLERS["linear"])
+        return SingleReplay(Storage(capacity, obs_dim, act_dim),
+                            sampler("linear", capacity, ReplaySettings()))
 
 
 class ERMReplayBuffer(ErmrlReplayBuffer):
@@ -189,12 +188,13 @@ class ERMReplayBuffer(ErmrlReplayBuffer):
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, erm: Any = None) -> Any:
         self.erm = _config(ERMConfig, erm)
-        c = self.erm
-        sampler = SAMPLERS[c.within_buffer]
-        if not c.two_buffers:
-            return SingleReplay(Storage(capacity, obs_dim, act_dim), sampler)
-        return DualReplay(Storage(min(capacity, c.key_capacity), obs_dim, act_dim),
-                          Storage(min(capacity, c.non_capacity), obs_dim, act_dim), sampler, c)
+        if self.erm.within_buffer in ("per", "lap"):
+            raise ValueError(f"ERMReplayBuffer: within_buffer={self.erm.within_buffer!r} needs an "
+                             "algorithm that explores with AN2N and applies priorities at once, "
+                             "which ermrl.sb3 has not; ermrl's own loop has it (ermrl train --erm "
+                             f"--erm.within-buffer {self.erm.within_buffer})")
+        # One buffer's capacity is SB3's buffer_size at most.
+        return erm_replay(obs_dim, act_dim, ReplaySettings(erm=self.erm), cap=capacity)
 
     def key_fraction(self) -> float:
         """Share of key rows in the latest batch."""
@@ -210,9 +210,9 @@ class PrioritizedReplayBuffer(ErmrlReplayBuffer):
     critic_loss = "weighted_mse"
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, per: Any = None) -> Any:
-        p = self.per = _config(PERConfig, per)
-        return PrioritizedReplay(Storage(capacity, obs_dim, act_dim), per_priority(p.alpha, p.eps),
-                                 annealed_beta(p.beta0, p.beta_end, 0.0), p.weight_norm)
+        self.per = _config(PERConfig, per)  # beta's schedule is set again by start_learning
+        return SingleReplay(Storage(capacity, obs_dim, act_dim),
+                            sampler("per", capacity, ReplaySettings(per=self.per)))
 
     def start_learning(self, learning_starts: int, total_timesteps: int) -> None:
         """beta0 at the first update, beta_end at the last, as in ermrl's loop."""
@@ -230,8 +230,8 @@ class LAPReplayBuffer(ErmrlReplayBuffer):
     def _make(self, capacity: int, obs_dim: int, act_dim: int, lap: Any = None) -> Any:
         c = self.lap = _config(LAPConfig, lap)
         self.kappa = c.min_priority
-        return PrioritizedReplay(Storage(capacity, obs_dim, act_dim),
-                                 lap_priority(c.alpha, c.min_priority))
+        return SingleReplay(Storage(capacity, obs_dim, act_dim),
+                            sampler("lap", capacity, ReplaySettings(lap=c)))
 
 
 class EREReplayBuffer(ErmrlReplayBuffer):
@@ -266,7 +266,8 @@ class CERReplayBuffer(ErmrlReplayBuffer):
             raise ValueError("CERReplayBuffer: base='per' is not offered for SB3; use "
                              "base='uniform' or 'linear'")
         return CombinedReplay(SingleReplay(Storage(capacity, obs_dim, act_dim),
-                                           SAMPLERS[c.base]), extra=c.total == "bs+1")
+                                           sampler(c.base, capacity, ReplaySettings(cer=c))),
+                              extra=c.total == "bs+1")
 
 
 BUFFERS = {"linear": LinearReplayBuffer, "erm": ERMReplayBuffer, "per": PrioritizedReplayBuffer,
