@@ -26,7 +26,7 @@ from ermrl.explore import make_explorer
 from ermrl.logwindow import LogWindow
 from ermrl.policy import FILENAME, save_policy
 from ermrl.progress import Progress
-from ermrl.replay import make_replay
+from ermrl.replay import ReplaySettings, make_replay
 from ermrl.threads import held_core
 from ermrl.types import Explorer, Replay, Sample, Transition
 
@@ -79,7 +79,8 @@ class Run:
         cfg = self.cfg
         self.agent = make_agent(cfg, obs_dim, self.act_dim)
         # `is None`, not `or`: an empty replay is falsy
-        self.replay: Replay = make_replay(cfg, obs_dim, self.act_dim) if replay is None else replay
+        self.replay: Replay = make_replay(cfg.replay, obs_dim, self.act_dim,
+                                          ReplaySettings.of(cfg)) if replay is None else replay
         self.explorer: Explorer = explorer if explorer is not None else make_explorer(
             cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, obs_dim, self.agent.stochastic,
             cfg.gamma)
@@ -156,8 +157,6 @@ class Run:
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
             self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
-        if np.isfinite(self.explorer.last_sim):  # only AN2N measures one
-            self.window.sims.append(self.explorer.last_sim)
         return action, key
 
     def act(self, t: int) -> tuple[np.ndarray, bool]:
@@ -173,7 +172,6 @@ class Run:
               key: bool) -> None:
         # Truncation stores the real final observation and terminated = 0, so it bootstraps.
         self.replay.add(Transition(self.obs, action, reward, next_obs, terminated, key))
-        self.window.key_gen += int(key)
 
     def advance(self, reward: float, next_obs: np.ndarray, episode_end: bool) -> None:
         self.ep_return += reward
@@ -217,7 +215,6 @@ class Run:
             self.replay.update_priorities(sample.index, np.asarray(td))
         self.window.metrics.append(metrics)
         self.window.update_steps.append(t)
-        self.window.key_batch.append(float(sample.from_key.mean()))
 
     def update(self, t: int) -> None:
         self.learn(t, self.draw(t))
@@ -231,7 +228,8 @@ class Run:
     # -- logging ---------------------------------------------------------------------------------
     def log_train(self, t: int) -> None:
         stacked = self.check_finite()
-        row = self.window.row(t, self.episodes, stacked, self.explorer, self.replay)
+        row = self.window.row(t, self.episodes, stacked, self.explorer, self.replay,
+                              updates=self.cfg.updates_per_step > 1)
         self.window = LogWindow(t_start=t)
         self.train_log.row(row)
         if self.tb is not None:
