@@ -34,8 +34,10 @@ def make_run(algo: str, replay: str, out: Path, warmup: int):  # type: ignore[no
 
 
 def fill_memory(run, rows: int) -> None:  # type: ignore[no-untyped-def]
+    """run: a loop.Run; its step engine's dilemma memory gets `rows` stored states."""
     import numpy as np
 
+    run = run.engine
     store = run.replay.non
     idx = np.random.default_rng(0).integers(0, len(store), rows)
     run.explorer.memory.add(store.obs[store.slots(idx)])
@@ -44,6 +46,7 @@ def fill_memory(run, rows: int) -> None:  # type: ignore[no-untyped-def]
 def steps(run, t0: int, n: int) -> float:  # type: ignore[no-untyped-def]
     from ermrl.logwindow import LogWindow
 
+    run = run.engine
     start = time.perf_counter()
     for t in range(t0, t0 + n):
         run.step(t)
@@ -63,7 +66,7 @@ def measure(algo: str, replays: list[str], blocks: int, block_steps: int,
         runs = {k: make_run(algo, k, Path(tmp) / k, warmup) for k in replays}
         for r in runs.values():
             for t in range(warmup):
-                r.env_step(t)
+                r.engine.env_step(t)
         if "erm" in runs:
             fill_memory(runs["erm"], memory_rows)
         for r in runs.values():

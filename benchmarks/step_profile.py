@@ -2,7 +2,7 @@
 
 HalfCheetah-v5, the paper's hyperparameters, uniform replay, one thread, after a warm-up. The
 update (Agent.train_step, which also computes the next behaviour) is waited for so that its time
-is not billed to the next phase. The phases are the loop's own methods (Run.behaviour, explore,
+is not billed to the next phase. The phases are the step engine's own methods (Engine.behaviour, explore,
 transition, store, advance, draw, learn), called in the loop's order, so nothing is copied.
 
     python benchmarks/step_profile.py [--algos td3 sac ddpg] [--steps 1500] [--replay erm]
@@ -33,7 +33,8 @@ def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict
     import jax
 
     with tempfile.TemporaryDirectory() as tmp:
-        r = make_run(algo, replay, Path(tmp) / algo, 1000)
+        session = make_run(algo, replay, Path(tmp) / algo, 1000)
+        r = session.engine  # the phases are the step engine's (engine.Engine)
         for t in range(1000):
             r.env_step(t)
         if replay == "erm":
@@ -43,7 +44,7 @@ def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict
         jax.block_until_ready(r.state)
         secs, clock = dict.fromkeys(PHASES, 0.0), time.perf_counter
         start = clock()
-        for t in range(1300, 1300 + steps):  # Run.env_step and Run.update, phase by phase
+        for t in range(1300, 1300 + steps):  # Engine.env_step and Engine.update, phase by phase
             a = clock()
             loc, scale = r.behaviour()
             b = clock()
@@ -63,7 +64,7 @@ def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict
             for k, dt in zip(PHASES, (b - a, c - b, d - c, e - d, g - f, h - g)):
                 secs[k] += dt
         total = clock() - start
-        r.close()
+        session.close()
     return steps / total, {k: v / steps * 1e3 for k, v in secs.items()}
 
 

@@ -86,7 +86,7 @@ class ErmrlRunner:
     def __init__(self, algo: str, warmup: int, out: Path, erm: bool = False) -> None:
         self.run, self.t = make_run(algo, "erm" if erm else "uniform", out, warmup), 0
         for _ in range(warmup):
-            self.run.env_step(self.t)
+            self.run.engine.env_step(self.t)
             self.t += 1
         if erm:
             fill_memory(self.run, 25_000)
@@ -95,7 +95,7 @@ class ErmrlRunner:
     def steps(self, n: int) -> float:
         start, r = time.perf_counter(), self.run
         for _ in range(n):
-            r.step(self.t)
+            r.engine.step(self.t)
             self.t += 1
             if self.t % 1000 == 0:
                 r.log_train(self.t)  # the real loop's logging, included in the cost

@@ -139,8 +139,8 @@ def test_truncation_stores_final_observation_and_bootstraps(tmp_path):
                max_episode_steps=50)
     r = loop.Run(cfg)
     for t in range(cfg.total_steps):
-        r.env_step(t)
-    s = r.replay.storage
+        r.engine.env_step(t)
+    s = r.engine.replay.storage
     assert s.terminated.sum() == 0  # Pendulum never terminates: every end is a truncation
     # at each episode boundary next_obs is the real final observation, not the reset one
     last = s.gather(np.array([len(s) - 1 - 49]))  # rank of the 50th transition (end of ep 1)

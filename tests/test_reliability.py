@@ -100,10 +100,10 @@ def stopped_run(tmp_path: Path) -> Path:
     for t in range(400):
         if t % cfg.eval_every == 0:
             r.evaluate(t)
-        r.env_step(t)
+        r.engine.env_step(t)
         if t >= cfg.warmup_steps:
-            r.update(t)
-    assert r.at_boundary
+            r.engine.update(t)
+    assert r.engine.at_boundary
     r.checkpoint(400)
     r.close()
     return r.run_dir

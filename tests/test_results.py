@@ -23,20 +23,21 @@ def test_config_round_trips_through_json():
 def test_numpy_policy_matches_the_trained_actor(tmp_path, algo):
     cfg = tiny(tmp_path / algo, algo=algo, env="Pendulum-v1", total_steps=400)
     r = loop.Run(cfg)
+    e = r.engine
     for t in range(cfg.total_steps):
-        r.env_step(t)
+        e.env_step(t)
         if t >= cfg.warmup_steps:
-            r.update(t)
+            e.update(t)
     r.finish()
     saved = json.loads((r.run_dir / "config.json").read_text())
     assert saved["config"]["an2n"]["tau_sim"] == cfg.an2n.tau_sim
     assert set(saved["versions"]) >= {"ermrl", "jax", "flax", "optax", "gymnasium", "mujoco"}
     policy = load_policy(r.run_dir)
     obs = np.random.default_rng(0).standard_normal((32, 3)).astype(np.float32)
-    internal = np.asarray(r.agent.act(r.state, jnp.asarray(obs)))  # in [-1, 1]
+    internal = np.asarray(e.agent.act(e.state, jnp.asarray(obs)))  # in [-1, 1]
     np.testing.assert_allclose(policy(obs), 2.0 * internal, atol=1e-5)  # Pendulum: [-2, 2]
     np.testing.assert_allclose(policy(obs[0]), 2.0 * internal[0], atol=1e-5)
-    assert jax.tree.leaves(r.agent.actor_params(r.state))
+    assert jax.tree.leaves(e.agent.actor_params(e.state))
 
 
 def test_tensorboard_logging(tmp_path):
