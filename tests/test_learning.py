@@ -1,9 +1,12 @@
-"""Learning tests: each algorithm must solve Pendulum-v1 within 15,000 steps (fixed seeds).
+"""Learning tests: each algorithm must solve Pendulum-v1 within 8,000 steps (fixed seeds).
 
-"Solve" is judged on the better of the last two evaluations (10k and 15k steps), with the final
+"Solve" is judged on the better of the last two evaluations (6k and 8k steps), with the final
 one still far above the untrained policy: DDPG, the least stable of the three, can collapse for a
-while after it has learned (seed 0 here: -99.9 at 10k, -620.2 at 15k on one CPU, better than
--300 at 15k on another; XLA's float rounding differs between CPU generations and RL amplifies it).
+while after it has learned (with 2x256 networks over 15k steps, seed 0 once went -99.9 at 10k,
+-620.2 at 15k on one CPU; XLA's float rounding differs between CPU generations and RL amplifies
+it). 64x64 networks keep the runs short; the 2026-12-18 development machine gave, every 2000
+steps: DDPG -1403 -1313 -125 -116 -172, TD3 -1403 -1477 -897 -213 -181, SAC -1543 -1720 -149
+-113 -166 (21-39 s each, against 90-150 s for 2x256 over 15k steps in the suite).
 """
 
 import csv
@@ -20,9 +23,9 @@ FINAL_FLOOR = -900.0  # the untrained policy scores about -1600, a random one ab
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
 def test_pendulum(tmp_path, algo):
-    cfg = RunConfig(algo=algo, env="Pendulum-v1", total_steps=15_000, warmup_steps=1000,
-                    eval_every=5000, eval_episodes=10, seed=0, out=tmp_path / algo,
-                    progress=False)
+    cfg = RunConfig(algo=algo, env="Pendulum-v1", total_steps=8000, warmup_steps=1000,
+                    eval_every=2000, eval_episodes=10, seed=0, hidden_sizes=(64, 64),
+                    out=tmp_path / algo, progress=False)
     rows = list(csv.DictReader((loop.run(cfg) / "eval.csv").open()))
     returns = [float(r["mean_return"]) for r in rows]
     assert returns[0] < -900  # the untrained policy is bad
