@@ -180,6 +180,7 @@ def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
         from ermrl.random_policy import run_random
 
         return run_random(cfg)
+    validate(cfg)  # before held_core, which would take a bad --cpu as a failed write
     # Affinity before JAX's backend starts its threads, which inherit it. The loop's numpy work
     # is on tiny vectors: BLAS threads only spin and steal the core that XLA computes on
     # (docs/benchmarks.md, cost of ERM + AN2N).
