@@ -10,7 +10,7 @@ import dataclasses
 import os
 from typing import Any
 
-from ermrl.config import VARIANTS, RunConfig
+from ermrl.config import RANDOM, VARIANTS, RunConfig
 from ermrl.errors import ConfigError
 from ermrl.typecheck import check_types
 
@@ -41,7 +41,7 @@ def check_config(cfg: RunConfig) -> None:
     c = cfg
     _check(c.sac.log_std_min < c.sac.log_std_max, "sac.log_std_min",
            "must be below --sac.log-std-max")
-    _check(c.algo != "random" or (c.replay, c.explore) == VARIANTS["base"], "algo",
+    _check(c.algo != RANDOM or (c.replay, c.explore) == VARIANTS["base"], "algo",
            "random acts uniformly at random: it takes no --replay, --explore or --erm")
     _check(not (c.replay == "erm" and c.explore != "an2n"), "replay",
            "erm needs --explore an2n: without AN2N no transition is key (use --erm for both)")

@@ -142,6 +142,7 @@ class EvaluateArgs:
 
 def cmd_evaluate(args: Sequence[str]) -> int:
     from ermrl import load_policy, results
+    from ermrl.config import RANDOM
 
     a = parse(EvaluateArgs, args, "ermrl evaluate")
     episodes = a.episodes if a.episodes is not None else (1 if a.video else 10)
@@ -151,7 +152,7 @@ def cmd_evaluate(args: Sequence[str]) -> int:
         raise UsageError(f"--seconds must be positive and --size at least 16, got {a.seconds} "
                          f"and {a.size}")
     config = results.read_config(a.run_dir)["config"]
-    if config["algo"] == "random":
+    if config["algo"] == RANDOM:
         raise UsageError(f"'{a.run_dir}' is a random-policy run: it has no trained policy")
     if a.video is not None:
         from ermrl import video

@@ -352,8 +352,8 @@ class RunConfig:
     @property
     def variant(self) -> str:
         """Short name of the replay/exploration choice, used in folder names and reports."""
-        if self.algo == "random":
-            return "random"
+        if self.algo == RANDOM:
+            return RANDOM
         if self.variant_name is not None:
             return self.variant_name
         for name, pair in VARIANTS.items():
@@ -365,7 +365,7 @@ class RunConfig:
     def name(self) -> str:
         """<algo>-<variant>-<env>-s<seed> (just random-<env>-s<seed> for the random policy)."""
         env = self.env.replace(":", "_").replace("/", "_")
-        head = "random" if self.algo == "random" else f"{self.algo}-{self.variant}"
+        head = RANDOM if self.algo == RANDOM else f"{self.algo}-{self.variant}"
         return f"{head}-{env}-s{self.seed}"
 
     def run_dir(self) -> Path:

@@ -79,6 +79,7 @@ class KeyGate:
     """
 
     REFRESH = 100
+    MIN_FILLED = 100
 
     def __init__(self, cfg: AN2NConfig, erm: ERMConfig) -> None:
         self.cfg, self.erm = cfg, erm
@@ -103,7 +104,7 @@ class KeyGate:
             return False
         if self.cfg.gate == "threshold":
             return sim >= self.cfg.tau_sim
-        if self.filled >= 100 and (self.since >= self.REFRESH or not np.isfinite(self.q)):
+        if self.filled >= self.MIN_FILLED and (self.since >= self.REFRESH or not np.isfinite(self.q)):
             self.q = np.quantile(self.window[: self.filled], 1.0 - self.fraction(progress))
             self.since = 0
         key = bool(sim >= self.q)

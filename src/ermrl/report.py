@@ -57,7 +57,7 @@ class ReportArgs:
 
 
 def label(algo: str, variant: str) -> str:
-    if algo == "random":
+    if algo == RANDOM:
         return "Random"
     return algo.upper() + ("" if variant == "base" else f"+{variant.upper()}")
 
@@ -82,7 +82,7 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         info = results.read_config(d)
         c = info["config"]
         name = info.get("name") or d.name
-        variant = info.get("variant") or ("random" if c["algo"] == "random" else "base")
+        variant = info.get("variant") or (RANDOM if c["algo"] == RANDOM else "base")
         ev = _read_eval(d / results.EVAL)
         last = int(ev["step"].iloc[-1]) if len(ev) else 0
         status = DONE if results.is_done(d) else UNFINISHED
@@ -233,7 +233,7 @@ def normalised(sc: pd.DataFrame) -> pd.DataFrame:
     out = []
     for _, g in sc.groupby("env"):
         means = g.groupby("label")["final"].mean()
-        rnd = g[g.algo == "random"]["final"]
+        rnd = g[g.algo == RANDOM]["final"]
         lo = rnd.mean() if len(rnd) else means.min()
         unit = means.max() - lo
         if unit <= 0:
@@ -297,7 +297,7 @@ def aggregates(sc: pd.DataFrame, reps: int, seed: int,
     # arch (under rliable) warns that RandomState is deprecated; it is what rliable passes on.
     warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
     sc = normalised(sc)
-    learners = sc[sc.algo != "random"]
+    learners = sc[sc.algo != RANDOM]
     envs = sorted(learners.env.unique())
     mats = {lab: m for lab, g in learners.groupby("label", sort=False)
             if (m := matrix(g, envs, "score")) is not None}

@@ -18,6 +18,7 @@ from ermrl import analysis as analysis_
 from ermrl import plots, report, results, verdicts
 from ermrl.analysis import Analysis
 from ermrl.atomic import write_bytes_atomic
+from ermrl.config import RANDOM
 from ermrl.errors import ConfigError, RunDirError
 
 METRICS = {"final": "final evaluation return", "mean_all": "mean over all evaluations"}
@@ -72,7 +73,7 @@ def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, 
                      plan: Analysis, against: str | None, seed: int) -> Sections:
     """The declared analysis's verdicts, one table per env (verdicts.py): the only place the
     report says that one row is ahead of another."""
-    learners = sc[sc.algo != "random"]
+    learners = sc[sc.algo != RANDOM]
     extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
     planned = runs[runs.status != report.DAMAGED].groupby(["algo", "env", "variant"]).size()
     fam = verdicts.family(sc, evals, plan, extra, seed, planned.to_dict())
@@ -93,7 +94,7 @@ def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, 
 
 def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
           against: str | None = None) -> tuple[Sections, pd.DataFrame]:
-    if sc[sc.algo != "random"].empty:
+    if sc[sc.algo != RANDOM].empty:
         return [], pd.DataFrame()
     agg, poi = report.aggregates(sc, reps, seed, against)
     agg.to_csv(out / "iqm.csv", index=False)
@@ -103,7 +104,7 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
                                                           zip(agg.ci_low, agg.ci_high)],
                       "runs x tasks": [f"{r} x {t}" for r, t in zip(agg.runs, agg.tasks)]},
                      ).set_index(agg.row) if len(agg) else pd.DataFrame()
-    zero = ("random policy" if (sc.algo == "random").any()
+    zero = ("random policy" if (sc.algo == RANDOM).any()
             else "lowest row's mean, as there are no random-policy runs")
     shown = [dict(title=f"IQM of the normalised final return (0 = {zero}, 1 = best row's "
                         f"mean per env), 95% stratified-bootstrap CIs, {reps} replications "
@@ -151,7 +152,7 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
     except ErmrlError:
         ext = "png"
     md, body = [], []
-    learners = sc[sc.algo != "random"]
+    learners = sc[sc.algo != RANDOM]
     for (lab, env), g in learners.groupby(["label", "env"], sort=False):
         best = g.loc[g["final"].idxmax()]
         stem = f"video_{lab}_{env}".lower().replace("+", "_").replace(":", "_").replace("/", "_")
@@ -223,7 +224,7 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
     sc = report.scores(runs, evals)
     sections = [status, *tables(runs, sc, out, args.paper)]
-    if not sc[sc.algo != "random"].empty:
+    if not sc[sc.algo != RANDOM].empty:
         sections += verdict_sections(runs, sc, evals, out, plan, args.against, args.seed)
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
@@ -264,7 +265,7 @@ def make_report(args: report.ReportArgs) -> int:
     plan = (analysis_.read(args.analysis) if args.analysis is not None
             else analysis_.for_folder(args.runs_dir))
     if args.against is not None and args.against not in set(runs.variant):
-        shown = ", ".join(sorted(set(runs.variant) - {"random"}))
+        shown = ", ".join(sorted(set(runs.variant) - {RANDOM}))
         raise ConfigError(f"--against '{args.against}': no run of that variant under "
                           f"'{args.runs_dir}'; the variants there are {shown}")
     out.mkdir(parents=True, exist_ok=True)

@@ -26,7 +26,7 @@ from typing import Any, Literal
 from ermrl import analysis as analysis_
 from ermrl import results
 from ermrl.analysis import Analysis
-from ermrl.config import LEARNERS, VARIANTS, RunConfig, from_dict, to_dict, validate
+from ermrl.config import LEARNERS, RANDOM, VARIANTS, RunConfig, from_dict, to_dict, validate
 from ermrl.errors import ConfigError, RunDirError
 from ermrl.grids import IDENTITY, NO_CPU, check_shapes, custom_variants
 
@@ -143,7 +143,7 @@ def expand(grid: Grid, out: Path) -> list[RunConfig]:
     if "cpu" in grid.overrides:
         raise ConfigError(f"the grid's overrides (or --set) {NO_CPU}")
     base = _merge(to_dict(RunConfig()), grid.overrides, "the grid's [overrides]")
-    per_variant = {"random": (base, "the grid's [overrides]")}
+    per_variant = {RANDOM: (base, "the grid's [overrides]")}
     for v in grid.variants:
         if v in grid.custom and v not in VARIANTS:
             at = f"[variants.{v}]"
@@ -157,7 +157,7 @@ def expand(grid: Grid, out: Path) -> list[RunConfig]:
                               "the grid's [overrides]")
     cells: list[tuple[str, dict[str, Any]]] = []
     if grid.random:
-        cells += [("random", dict(algo="random", env=e, seed=s)) for s in grid.seeds
+        cells += [(RANDOM, dict(algo=RANDOM, env=e, seed=s)) for s in grid.seeds
                   for e in grid.envs]
     cells += [(v, dict(algo=a, env=e, seed=s)) for s in grid.seeds for e in grid.envs
               for a in grid.algos for v in grid.variants]
@@ -310,7 +310,7 @@ def _execute(args: SweepArgs, out: Path, grid: Grid, cfgs: list[RunConfig], p: P
 
     write_manifest(out, grid, cfgs)
     analysis_.write(out, grid.analysis)
-    cost = {c.name: 0 if c.algo == "random" else c.total_steps for c in p.todo}
+    cost = {c.name: 0 if c.algo == RANDOM else c.total_steps for c in p.todo}
     bar = SweepProgress(len(p.todo), cost, lambda name: results.last_step(out / name))
 
     def done(o: Any) -> None:

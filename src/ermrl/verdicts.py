@@ -23,6 +23,7 @@ import pandas as pd
 from scipy import stats
 
 from ermrl.analysis import Analysis
+from ermrl.config import RANDOM
 
 MAX_EXACT = 20_000
 DRAWS = 20_000
@@ -159,7 +160,7 @@ def _looks(analysis: Analysis) -> list[tuple[int, int | None, float]]:
 
 def _cells(sc: pd.DataFrame, pairs: list[tuple[str, str]]) -> list[tuple[str, str, str, str]]:
     """(algo, env, x, y) for every pair both of whose arms have finished runs."""
-    learners = sc[sc.algo != "random"]
+    learners = sc[sc.algo != RANDOM]
     out = []
     for (algo, env), g in learners.groupby(["algo", "env"], sort=True):
         have = set(g.variant)
@@ -177,7 +178,7 @@ def family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis,
     `extra` pairs (--against's) that the plan lacks form a second family of their own, so they
     never change a planned verdict. `planned`: the seeds the grid asked of each (algo, env,
     variant); without stages, a comparison whose arms have not all finished is interim."""
-    variants = list(dict.fromkeys(sc[sc.algo != "random"].variant))
+    variants = list(dict.fromkeys(sc[sc.algo != RANDOM].variant))
     pairs = list(dict.fromkeys(analysis.pairs(variants)))
     others = [(x, y) for x, y in dict.fromkeys(extra or []) if (x, y) not in pairs
               and (y, x) not in pairs]  # 'base > erm' is 'erm > base' read the other way
@@ -278,7 +279,7 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
                          f"{best:.4f}; Holm's first step over {m} comparisons needs p < "
                          f"{alpha:g}/{m} = {alpha / m:.4f}, so no comparison can be called ahead "
                          f"or behind: every verdict here is 'not distinguishable' by design.")
-    for (algo, env), g in sc[sc.algo != "random"].groupby(["algo", "env"], sort=True):
+    for (algo, env), g in sc[sc.algo != RANDOM].groupby(["algo", "env"], sort=True):
         groups = [v.value.to_numpy(float) for _, v in g.groupby("variant")]
         if len(groups) >= 3 and all(len(v) >= 2 for v in groups):
             try:

@@ -114,18 +114,3 @@ def test_one_episode_stream_stores_each_observation_about_once():
     # obs, action, reward, terminated (1 byte), end index (8), end rows: 105.1 bytes, where
     # storing obs and next_obs took 2 * 68 + 24 + 4 + 4 = 168
     assert per_transition < 17 * 4 + 6 * 4 + 4 + 1 + 8 + 0.1
-
-
-def test_a_checkpoint_from_before_shared_observations_restores_rank_for_rank():
-    old = {"obs": np.arange(10, dtype=np.float32)[:, None] + np.zeros((10, 2), np.float32),
-           "action": np.zeros((10, 1), np.float32), "reward": np.arange(10, dtype=np.float32),
-           "next_obs": np.arange(1, 11, dtype=np.float32)[:, None] + np.zeros((10, 2), np.float32),
-           "terminated": (np.arange(10) % 4 == 0).astype(np.float32), "ptr": 3, "count": 23}
-    s = Storage(10, 2, 1)
-    s.restore(old)
-    assert s.ptr == 3 and s.count == 23
-    b = s.gather(np.arange(10))  # newest first: slots 2, 1, 0, 9, ..., 3
-    order = (3 - 1 - np.arange(10)) % 10
-    np.testing.assert_array_equal(b.reward, old["reward"][order])
-    np.testing.assert_array_equal(b.next_obs, old["next_obs"][order])
-    np.testing.assert_array_equal(b.terminated, old["terminated"][order])

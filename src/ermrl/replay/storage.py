@@ -84,8 +84,6 @@ class Storage:
                 "ptr": self.ptr, "count": self.count}
 
     def restore(self, s: dict) -> None:
-        if "end" not in s:
-            return self._restore_pairs(s)
         n = len(s["reward"])
         for k in ("obs", "action", "reward", "terminated", "end"):
             getattr(self, k)[:n] = s[k]
@@ -95,16 +93,6 @@ class Storage:
         size = max(16, 1 << max(len(s["ends"]) - 1, 0).bit_length())
         self.ends = np.zeros((size, self.obs.shape[1]), np.float32)
         self.ends[np.arange(self.ends_lo, self.ends_hi) % size] = s["ends"]
-
-    def _restore_pairs(self, s: dict) -> None:
-        """A checkpoint from before observations were shared (obs and next_obs rows): add its
-        transitions again, oldest first, so that every rank names the same transition."""
-        n, ptr, count = len(s["reward"]), int(s["ptr"]), int(s["count"])
-        order = (ptr - n + np.arange(n)) % self.capacity if n == self.capacity else np.arange(n)
-        self.ptr, self.count = (ptr - n) % self.capacity, count - n
-        for i in order:
-            self.add(Transition(s["obs"][i], s["action"][i], s["reward"][i], s["next_obs"][i],
-                                bool(s["terminated"][i])))
 
     def slots(self, ranks: np.ndarray) -> np.ndarray:
         """Ring slot of each recency rank (0 = newest, len-1 = oldest)."""
