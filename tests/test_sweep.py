@@ -10,7 +10,7 @@ import pytest
 from ermrl import results
 from ermrl.config import to_dict
 from ermrl.errors import ConfigError, RunDirError
-from ermrl.executors import ray_task
+from ermrl.ray_backend import ray_task
 from ermrl.sweep import apply_settings, expand, load_grid, parse_grid, plan
 from helpers import ermrl, snapshot
 

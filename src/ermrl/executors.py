@@ -1,4 +1,5 @@
-"""Where a sweep's runs execute: a local pool of worker processes (default) or Ray tasks.
+"""Where a sweep's runs execute: a local pool of worker processes (default) or Ray tasks
+(ray_backend.py, which starts the same worker).
 
 Either way each run is one `python -m ermrl.worker` process held to one core of its own (the pool
 places worker k on the k-th core that no other ermrl process holds; a Ray task claims a free
@@ -9,11 +10,8 @@ it printed and the others go on. No JAX here.
 from __future__ import annotations
 
 import os
-import secrets
-import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,9 +20,8 @@ from typing import Any
 
 from ermrl import results
 from ermrl.config import RunConfig, to_dict
-from ermrl.errors import ConfigError
 from ermrl.jitcache import compile_cache_defaults
-from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, claimed_core, core_is_free
+from ermrl.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, core_is_free
 
 WORK = "_sweep"  # <out>/_sweep/<run>.json (its config) and <run>.log (its output)
 
@@ -89,7 +86,7 @@ def start_worker(config: dict[str, Any], name: str, work: Path,
     return proc, log
 
 
-def _outcome(name: str, rc: int, t0: float, log: Path, run_dir: Path) -> Outcome:
+def outcome(name: str, rc: int, t0: float, log: Path, run_dir: Path) -> Outcome:
     error = "" if rc == 0 else (_last_line(log) or f"exit code {rc}")
     if rc < 0:
         error = f"killed by signal {-rc}"
@@ -123,7 +120,7 @@ def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, 
                     if (rc := proc.poll()) is not None:
                         del running[name]
                         free.insert(0, slot)
-                        o = _outcome(name, rc, t0, log, cfg.run_dir())
+                        o = outcome(name, rc, t0, log, cfg.run_dir())
                         o.attempts = attempts[name]
                         if not o.ok and retryable(o.code) and attempts[name] <= retries:
                             retry(o)
@@ -137,91 +134,4 @@ def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, 
                 proc.terminate()
             for proc, *_ in running.values():
                 proc.wait()
-    return outcomes
-
-
-# -- Ray ---------------------------------------------------------------------------------------
-def ray_task(config: dict[str, Any], name: str, out: str, token: str) -> tuple[int, str, Any]:
-    """One run on a Ray worker node. If the node sees the sweep's folder (same machine or a
-    shared file system: the token file written by the driver is readable), the run writes there
-    directly; otherwise it runs in a temporary folder and its files travel back to the driver."""
-    t0, shared = time.perf_counter(), Path(out, WORK, "token")
-    if shared.is_file() and shared.read_text() == token:
-        with claimed_core() as core:
-            proc, log = start_worker(config, name, Path(out) / WORK, core)
-            o = _outcome(name, proc.wait(), t0, log, Path(config["out"]))
-        return o.code, o.error, None
-    with tempfile.TemporaryDirectory() as tmp, claimed_core() as core:
-        run_dir = Path(tmp) / name
-        proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK, core)
-        o = _outcome(name, proc.wait(), t0, log, run_dir)
-        files = {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
-                 if p.is_file()} if run_dir.is_dir() else {}
-        files[f"../{WORK}/{name}.log"] = log.read_bytes()
-        return o.code, o.error, files
-
-
-def _write_back(out: Path, name: str, files: dict[str, bytes]) -> None:
-    run_dir = out / name
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
-    run_dir.mkdir(parents=True)
-    for rel, data in sorted(files.items(), key=lambda kv: kv[0] == results.DONE):  # DONE last
-        path = (run_dir / rel).resolve()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        results.write_bytes_atomic(path, data)
-
-
-def _collect(ray: Any, ref: Any, out: Path, name: str) -> tuple[int, str]:
-    try:
-        rc, error, files = ray.get(ref)
-    except ray.exceptions.RayError as e:  # the task's worker died
-        return -9, f"ray: {str(e).strip().splitlines()[-1]}"
-    if files is not None:
-        _write_back(out, name, files)
-    return rc, error
-
-
-def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | None,
-                retries: int, done: Done, retry: Retry, tick: Tick) -> list[Outcome]:
-    try:
-        import ray
-    except ImportError:
-        raise ConfigError("--backend ray needs the ray extra: pip install 'ermrl[ray]'") from None
-    token = secrets.token_hex(16)
-    (out / WORK).mkdir(parents=True, exist_ok=True)
-    results.write_bytes_atomic(out / WORK / "token", token.encode())
-    quiet = {"log_to_driver": False, "logging_level": "ERROR"}
-    if address:
-        ray.init(address=address, **quiet)
-    else:
-        ray.init(num_cpus=workers, include_dashboard=False, **quiet)
-    task = ray.remote(num_cpus=1)(ray_task)
-    def submit(c: RunConfig, attempt: int) -> None:
-        ref = task.remote(to_dict(c), c.name, str(out.resolve()), token)
-        pending[ref] = (c, time.perf_counter(), attempt)
-
-    pending: dict[Any, tuple[RunConfig, float, int]] = {}
-    for c in cfgs:
-        submit(c, 1)
-    outcomes = []
-    try:
-        while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1, timeout=1.0)
-            for ref in ready:
-                cfg, t0, attempt = pending.pop(ref)
-                rc, error = _collect(ray, ref, out, cfg.name)
-                o = Outcome(cfg.name, rc == 0, time.perf_counter() - t0, error,
-                            str(out / WORK / f"{cfg.name}.log"), attempt, rc)
-                if not o.ok and retryable(rc) and attempt <= retries:
-                    retry(o)
-                    submit(cfg, attempt + 1)
-                    continue
-                outcomes.append(o)
-                done(o)
-            tick([c for c, _, _ in pending.values()])
-    finally:
-        for ref in pending:
-            ray.cancel(ref, force=True)
-        ray.shutdown()
     return outcomes

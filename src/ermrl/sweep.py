@@ -305,8 +305,9 @@ def run_sweep(args: SweepArgs) -> int:
 
 
 def _execute(args: SweepArgs, out: Path, grid: Grid, cfgs: list[RunConfig], p: Plan) -> int:
-    from ermrl.executors import WORK, execute_local, execute_ray
+    from ermrl.executors import WORK, execute_local
     from ermrl.progress import SweepProgress
+    from ermrl.ray_backend import execute_ray
 
     write_manifest(out, grid, cfgs)
     analysis_.write(out, grid.analysis)
