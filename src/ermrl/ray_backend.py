@@ -26,7 +26,8 @@ from ermrl.errors import ConfigError, RunDirError
 from ermrl.executors import WORK, Done, Outcome, Retry, Tick, outcome, retryable, start_worker
 from ermrl.threads import claimed_core
 
-# A checkpoint is resumed with these beside it; LOCK names a writer that is gone by then.
+# A checkpoint is resumed with these beside it (and any recorded states); LOCK names a writer
+# that is gone by then.
 BESIDE = (results.CONFIG, results.EVAL, results.TRAIN)
 WATCH_SECONDS = 0.5  # how often a task looks for a new checkpoint: one stat call
 RESOURCES = "ERMRL_RAY_RESOURCES"  # JSON: custom resources every run's task asks for
@@ -49,6 +50,8 @@ def checkpoint_files(run_dir: Path, seen: tuple[int, ...] | None = None
             files = {results.CHECKPOINT: f.read()}
         for name in BESIDE:
             files[name] = (run_dir / name).read_bytes()
+        for p in sorted((run_dir / results.STATES).glob("step_*.npz")):  # --record-states: not
+            files[f"{results.STATES}/{p.name}"] = p.read_bytes()  # recorded again on a resume
     except FileNotFoundError:  # none yet, or the run just finished and removed it
         return None
     return sig, files
@@ -58,8 +61,8 @@ def write_checkpoint(run_dir: Path, files: Files) -> None:
     """A checkpoint received from a node, into the driver's run folder: the logs and config
     first and the checkpoint last, each atomically, so the folder always resumes (a log longer
     than an older checkpoint's offsets is cut back by the resume)."""
-    run_dir.mkdir(parents=True, exist_ok=True)
     for name in sorted(files, key=lambda n: n == results.CHECKPOINT):
+        (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
         results.write_bytes_atomic(run_dir / name, files[name])
 
 

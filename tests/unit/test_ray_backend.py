@@ -25,9 +25,12 @@ def a_run(d, host="elsewhere"):
 def test_a_checkpoint_ships_with_its_logs_and_config_once_per_version(tmp_path):
     assert checkpoint_files(tmp_path / "none") is None
     d = a_run(tmp_path / "run")
+    (d / results.STATES).mkdir()
+    (d / results.STATES / "step_0.npz").write_bytes(b"npz")  # --record-states
     sig, files = checkpoint_files(d)
     assert files == {results.CHECKPOINT: b"ckpt-1", results.CONFIG: b"{}",
-                     results.EVAL: b"step\n0\n", results.TRAIN: b"step\n"}  # no LOCK
+                     results.EVAL: b"step\n0\n", results.TRAIN: b"step\n",
+                     "states/step_0.npz": b"npz"}  # no LOCK
     assert checkpoint_files(d, sig) is None  # already sent
     results.write_bytes_atomic(d / results.CHECKPOINT, b"ckpt-2")  # the run's next one
     sig2, files2 = checkpoint_files(d, sig)
@@ -43,6 +46,8 @@ def test_the_driver_writes_the_checkpoint_last(tmp_path, monkeypatch):
     write_checkpoint(tmp_path / "driver" / "run", files)
     assert order[-1] == results.CHECKPOINT and len(order) == 4
     assert (tmp_path / "driver" / "run" / results.CHECKPOINT).read_bytes() == b"ckpt-1"
+    write_checkpoint(tmp_path / "again", {"states/step_0.npz": b"npz", **files})
+    assert (tmp_path / "again" / "states" / "step_0.npz").read_bytes() == b"npz"
 
 
 def test_a_finished_run_replaces_the_checkpoint_only_once_done(tmp_path):
