@@ -78,7 +78,8 @@ def test_null_family_wise_rate(n):
 def test_a_planted_effect_is_found():
     """2 standard deviations at 10 seeds a side: found in at least 90% of draws as the one
     planned comparison, and (Holm's first step then needs 0.05 / 8) in at least 85% as one of
-    a family of 8 whose other seven are null (0.89 measured with this seed)."""
+    a family of 8 whose other seven are null (measured with this seed: 0.991 alone, 0.90 in the
+    family; the null rates of the test above: 0.000 at 5 seeds, 0.051 at 10)."""
     rng = np.random.default_rng(7)
     x, y = rng.standard_normal((2000, 8, 10)), rng.standard_normal((2000, 8, 10))
     x[:, 0] += 2.0
