@@ -232,3 +232,13 @@ def test_the_status_says_how_many_code_versions_made_the_runs(runs_dir, tmp_path
     assert "Code: 2 versions made these runs" in md and "ffffffffffff: 1 runs" in md
     assert "1 runs from before config.json recorded it: code unknown" in md
     assert "More than one code version made these runs." in md
+
+
+def test_seeds_keeps_those_seeds_only(runs_dir, tmp_path):
+    out = tmp_path / "rep"
+    make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200, seeds=(1, 2)))
+    seen = pd.read_csv(out / "runs.csv")
+    assert set(seen.seed) == {1, 2} and "seed 0" not in (out / "final_by_seed.md").read_text()
+    with pytest.raises(Exception, match="--seeds: no run of seed 7"):
+        make_report(ReportArgs(runs_dir=runs_dir, out=tmp_path / "never", seeds=(7,)))
+    assert not (tmp_path / "never").exists()

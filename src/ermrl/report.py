@@ -54,6 +54,8 @@ class ReportArgs:
     'video' extra for MP4; a filmstrip PNG without it)."""
     video_seconds: float = 5.0
     """Length of each clip with --videos."""
+    seeds: tuple[int, ...] = ()
+    """Only these seeds (e.g. a declared secondary analysis on the new seeds); default all."""
 
 
 def label(algo: str, variant: str) -> str:

@@ -262,6 +262,13 @@ def make_report(args: report.ReportArgs) -> int:
         raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
     out = args.out or args.runs_dir / "report"
     runs, evals = report.load_runs(args.runs_dir)
+    if args.seeds:
+        if missing := sorted(set(args.seeds) - set(runs.seed)):
+            raise ConfigError(f"--seeds: no run of seed {', '.join(map(str, missing))} under "
+                              f"'{args.runs_dir}'; its seeds are "
+                              f"{', '.join(map(str, sorted(set(runs.seed) - {-1})))}")
+        runs = runs[runs.seed.isin(args.seeds)].reset_index(drop=True)
+        evals = evals[evals.name.isin(runs.name)]
     plan = (analysis_.read(args.analysis) if args.analysis is not None
             else analysis_.for_folder(args.runs_dir))
     if args.against is not None and args.against not in set(runs.variant):
