@@ -312,3 +312,30 @@ def test_buffers_pickle_and_go_on_alike(cls):
             td = np.linspace(0, 3, 32)
             buf.update_priorities(td)
             copy.update_priorities(td)
+
+
+def test_cer_with_one_row_more_trains(tmp_path):
+    """CER's total='bs+1': a batch of batch_size + 1 rows, the newest last, and SB3 trains on it
+    (it was reshaped to batch_size rows and failed on the first sample)."""
+    from stable_baselines3 import TD3
+
+    model = TD3("MlpPolicy", "Pendulum-v1", replay_buffer_class=CERReplayBuffer,
+                replay_buffer_kwargs=dict(cer=dict(total="bs+1")), batch_size=32, **small())
+    model.learn(200)
+    s = model.replay_buffer.sample(32)
+    assert s.observations.shape == (33, 3) and s.rewards.shape == (33, 1)
+
+
+def test_tensorboard_runs_are_named_after_the_class(tmp_path, monkeypatch):
+    """The name SB3 gives the TensorBoard run (SB3's configure_logger is watched: this
+    environment has tensorboardX, not the tensorboard package SB3 writes with)."""
+    from stable_baselines3.common import base_class
+
+    names = []
+    real = base_class.utils.configure_logger
+    monkeypatch.setattr(base_class.utils, "configure_logger",
+                        lambda verbose, log, name, *a: names.append(name) or real(verbose, None,
+                                                                                  name, *a))
+    ERMTD3("MlpPolicy", "Pendulum-v1", eval_every=100, eval_episodes=1, **small()).learn(150)
+    PERTD3("MlpPolicy", "Pendulum-v1", **small()).learn(120, tb_log_name="mine")
+    assert names == ["ERMTD3", "mine"]

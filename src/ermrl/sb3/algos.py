@@ -53,6 +53,14 @@ class _Ermrl:
                                          "algorithm": type(self).__name__}
         super()._setup_model()
 
+    def learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> Any:
+        # SB3's TD3/SAC/DDPG name their TensorBoard run after themselves ("TD3_1"); ours are
+        # named after their own class, unless the caller names it (tb_log_name is learn's
+        # fourth parameter).
+        if len(args) < 3:
+            kwargs.setdefault("tb_log_name", type(self).__name__)
+        return super().learn(total_timesteps, *args, **kwargs)
+
     def _setup_learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> Any:
         out = super()._setup_learn(total_timesteps, *args, **kwargs)
         if isinstance(self.replay_buffer, ErmrlReplayBuffer):

@@ -156,7 +156,8 @@ class ErmrlReplayBuffer(ReplayBuffer):
         s = self.replay.sample(batch_size, self.rng, self.progress)
         self.replay.train_row()  # SB3 logs no train.csv: the replay's window is dropped
         self.last_index, self.last_from_key = s.index, s.from_key
-        b, shape = s.batch, (batch_size, *self.obs_shape)
+        # len(reward), not batch_size: CER's total="bs+1" gives one row more than asked for
+        b, shape = s.batch, (len(s.batch.reward), *self.obs_shape)
         self.last_weights = None if b.weight is None else self.to_torch(b.weight[:, None])
         obs = self._normalize_obs(b.obs.reshape(shape), env)
         next_obs = self._normalize_obs(b.next_obs.reshape(shape), env)
