@@ -339,3 +339,19 @@ def test_tensorboard_runs_are_named_after_the_class(tmp_path, monkeypatch):
     ERMTD3("MlpPolicy", "Pendulum-v1", eval_every=100, eval_episodes=1, **small()).learn(150)
     PERTD3("MlpPolicy", "Pendulum-v1", **small()).learn(120, tb_log_name="mine")
     assert names == ["ERMTD3", "mine"]
+
+
+def test_an_erm_buffer_nobody_flags_warns_once():
+    """Under a plain SB3 algorithm with no info['erm_key'], ERM is linear replay: said once."""
+    box = spaces.Box(-1, 1, (3,), np.float32)
+    buf = ERMReplayBuffer(5000, box, spaces.Box(-1, 1, (2,), np.float32), total_timesteps=5000)
+    with pytest.warns(UserWarning, match="received 1000 transitions and no key flag") as caught:
+        for o, n, a, r, _ in stream(1500):
+            buf.add(o, n, a, np.array([r]), np.array([False]), [{}])
+    assert len([w for w in caught if "no key flag" in str(w.message)]) == 1
+    flagged = ERMReplayBuffer(5000, box, spaces.Box(-1, 1, (2,), np.float32), total_timesteps=5000)
+    import warnings as w
+    with w.catch_warnings():
+        w.simplefilter("error")
+        for o, n, a, r, k in stream(1500):
+            flagged.add(o, n, a, np.array([r]), np.array([False]), [{"erm_key": k}])

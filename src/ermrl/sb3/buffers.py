@@ -17,6 +17,7 @@ classes. What a buffer cannot know by itself comes from outside:
 from __future__ import annotations
 
 import inspect
+import warnings
 from typing import Any
 
 import numpy as np
@@ -200,6 +201,23 @@ class ERMReplayBuffer(ErmrlReplayBuffer):
     def key_fraction(self) -> float:
         """Share of key rows in the latest batch."""
         return float(np.mean(self.last_from_key)) if self.last_from_key is not None else 0.0
+
+    UNFLAGGED_WARNING_AFTER = 1000  # transitions
+
+    def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
+            done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+        # Whether anyone marks key transitions: AN2N's algorithms (next_keys) or the env
+        # (info["erm_key"]). Without either, ERM is plain linear replay, which deserves a word.
+        self.flagged = getattr(self, "flagged", False) or self.next_keys is not None or any(
+            "erm_key" in info for info in infos)
+        super().add(obs, next_obs, action, reward, done, infos)
+        if not self.flagged and self.added >= self.UNFLAGGED_WARNING_AFTER and \
+                not getattr(self, "warned", False):
+            self.warned = True
+            warnings.warn(f"ERMReplayBuffer has received {self.added} transitions and no key "
+                          "flag: nothing marks key transitions, so it samples as plain linear "
+                          "replay. Use ermrl.sb3's ERMTD3/ERMSAC/ERMDDPG (AN2N flags them) or "
+                          "set info['erm_key'] in an env wrapper", UserWarning, stacklevel=2)
 
 
 class PrioritizedReplayBuffer(ErmrlReplayBuffer):
