@@ -24,6 +24,7 @@ from scipy import stats
 
 from ermrl.analysis import Analysis
 from ermrl.config import RANDOM
+from ermrl.report import _num
 
 MAX_EXACT = 20_000
 DRAWS = 20_000
@@ -292,10 +293,6 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
 
 
 # -- the shown table -----------------------------------------------------------------------------
-def _fmt(x: float) -> str:
-    return f"{x:.0f}" if abs(x) >= 100 else f"{x:.1f}"
-
-
 def _p(x: float) -> str:
     return f"{x:.4f}" if x >= 0.0001 else f"{x:.1e}"
 
@@ -314,8 +311,8 @@ def shown(fam: Family, label: Callable[[str, str], str]) -> dict[str, pd.DataFra
             if r.stage == 0 and r.verdict.startswith("no verdict"):
                 cols = ["–"] * 6 + [r.verdict, "–"]
             else:
-                cols = [_fmt(r.mean_x), _fmt(r.mean_y),
-                        f"{_fmt(r.diff)} [{_fmt(r.ci_low)}, {_fmt(r.ci_high)}]", _p(r.p),
+                cols = [_num(r.mean_x), _num(r.mean_y),
+                        f"{_num(r.diff)} [{_num(r.ci_low)}, {_num(r.ci_high)}]", _p(r.p),
                         "–" if pd.isna(r.p_holm) else _p(r.p_holm), f"{r.alpha:g}", r.verdict,
                         "–" if pd.isna(r.power_seeds) else str(int(r.power_seeds))]
             rows.append([f"{label(r.algo, r.x)} > {label(r.algo, r.y)}", f"{r.n_x} / {r.n_y}",
