@@ -27,8 +27,8 @@ ONE_THREAD = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 def run_one(args: tuple[str, str, int, int, str]) -> Path:
     env, gate, steps, seed, out = args
     from ermrl import train
-    from ermrl.config import AN2NConfig, RunConfig
-    from ermrl.results import is_done
+    from ermrl.core.config import AN2NConfig, RunConfig
+    from ermrl.core.results import is_done
 
     if gate.startswith("quantile"):  # "quantile" follows Prt_t; "quantile:0.1" a fixed fraction
         frac = float(gate.split(":")[1]) if ":" in gate else None

@@ -27,7 +27,7 @@ EXE = [sys.executable, "-m", "ermrl.cli"]
 
 
 def workers_of(pid: int) -> list[int]:
-    """The sweep's running `ermrl.worker` children."""
+    """The sweep's running `ermrl.studies.worker` children."""
     try:
         kids = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
     except OSError:
@@ -35,7 +35,7 @@ def workers_of(pid: int) -> list[int]:
     out = []
     for k in map(int, kids):
         try:
-            if b"ermrl.worker" in Path(f"/proc/{k}/cmdline").read_bytes():
+            if b"ermrl.studies.worker" in Path(f"/proc/{k}/cmdline").read_bytes():
                 out.append(k)
         except OSError:
             pass

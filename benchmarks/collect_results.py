@@ -16,7 +16,8 @@ import argparse
 import shutil
 from pathlib import Path
 
-from ermrl import analysis, results
+from ermrl.core import results
+from ermrl.studies import analysis
 
 FILES = (results.CONFIG, results.EVAL, results.TRAIN, results.DONE)
 
@@ -56,7 +57,7 @@ def main() -> None:
                     "the --strip-only folder)")
     a = ap.parse_args()
     if a.grid is not None:
-        from ermrl.sweep import load_grid
+        from ermrl.studies.grids import load_grid
 
         where = a.strip_only or a.dst
         analysis.write(where, load_grid(None, a.grid).analysis)

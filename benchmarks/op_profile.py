@@ -47,7 +47,7 @@ def profile(algo: str, updates: int, top: int) -> None:
         nonlocal state
         t = time.perf_counter()
         for _ in range(n):
-            state, _, behaviour = agent.train_step(state, batch, obs)
+            state, _, _, behaviour = agent.train_step(state, batch, obs)
             jax.block_until_ready(behaviour)
         return (time.perf_counter() - t) / n * 1e3
 

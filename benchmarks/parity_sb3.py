@@ -32,7 +32,7 @@ def eval_policy(env_id: str, seed: int, act, episodes: int, env_state: dict) -> 
     """Mean return of `episodes` deterministic episodes; the eval env persists across calls."""
     import gymnasium as gym
 
-    from ermrl.envs import make_env
+    from ermrl.training.envs import make_env
 
     if "env" not in env_state:
         env_state["env"] = make_env(env_id, rescale=False)
@@ -56,7 +56,7 @@ def run_sb3(algo: str, env_id: str, steps: int, seed: int, eval_every: int) -> d
     from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.noise import NormalActionNoise
 
-    from ermrl.envs import make_env
+    from ermrl.training.envs import make_env
 
     torch.set_num_threads(1)
     env = make_env(env_id, rescale=False)
@@ -90,7 +90,7 @@ def run_ermrl(algo: str, env_id: str, steps: int, seed: int, eval_every: int, ou
     import csv
 
     from ermrl import train
-    from ermrl.config import RunConfig
+    from ermrl.core.config import RunConfig
 
     t0 = time.perf_counter()
     cfg = RunConfig(algo=algo, env=env_id, total_steps=steps, seed=seed, eval_every=eval_every,

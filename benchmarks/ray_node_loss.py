@@ -101,7 +101,7 @@ class Cluster:
         """SIGSTOP the node's ermrl workers: its runs go no further, and its Ray tasks go on."""
         for pid in session(sid):
             with contextlib.suppress(OSError):
-                if b"ermrl.worker" in Path(f"/proc/{pid}/cmdline").read_bytes():
+                if b"ermrl.studies.worker" in Path(f"/proc/{pid}/cmdline").read_bytes():
                     os.kill(pid, signal.SIGSTOP)
 
     def kill(self, sid: int) -> None:
@@ -188,7 +188,7 @@ def node_loss(cluster: Cluster, grid: Path, out: Path, shares: list[bool], timeo
 
 
 def checkpoint_steps(out: Path) -> dict[str, int]:
-    from ermrl.checkpoint import saved_step
+    from ermrl.training.checkpoint import saved_step
 
     return {name: int(saved_step(out / name)) for name in arrived(out, 0)}
 

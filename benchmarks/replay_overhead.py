@@ -24,8 +24,8 @@ os.environ.setdefault("XLA_FLAGS", "--xla_cpu_multi_thread_eigen=false "
 
 
 def make_run(algo: str, replay: str, out: Path, warmup: int):  # type: ignore[no-untyped-def]
-    from ermrl.config import RunConfig
-    from ermrl.loop import Run
+    from ermrl.core.config import RunConfig
+    from ermrl.training.loop import Run
 
     explore = "an2n" if replay == "erm" else "gaussian"
     cfg = RunConfig(algo=algo, env="HalfCheetah-v5", total_steps=1_000_000, warmup_steps=warmup,
@@ -44,7 +44,7 @@ def fill_memory(run, rows: int) -> None:  # type: ignore[no-untyped-def]
 
 
 def steps(run, t0: int, n: int) -> float:  # type: ignore[no-untyped-def]
-    from ermrl.logwindow import LogWindow
+    from ermrl.training.logwindow import LogWindow
 
     run = run.engine
     start = time.perf_counter()

@@ -15,8 +15,8 @@ import argparse
 import tempfile
 from pathlib import Path
 
-from ermrl import results
-from ermrl.sweep import SweepArgs, run_sweep
+from ermrl.core import results
+from ermrl.studies.sweep import SweepArgs, run_sweep
 
 
 def sweep(out: Path, seeds: list[int], steps: int, env: str, pin: bool) -> float:

@@ -53,7 +53,7 @@ class SB3Runner:
         from stable_baselines3.common.logger import Logger
         from stable_baselines3.common.noise import NormalActionNoise
 
-        from ermrl.envs import make_env
+        from ermrl.training.envs import make_env
 
         if jax_twin:
             from sbx import DDPG, SAC, TD3
@@ -128,8 +128,8 @@ def paper_update(algo: str) -> tuple:  # type: ignore[type-arg]
     import numpy as np
 
     from ermrl.algos import make_agent
-    from ermrl.config import RunConfig
-    from ermrl.types import Batch
+    from ermrl.core.config import RunConfig
+    from ermrl.core.types import Batch
 
     B, d, a = 100, 17, 6
     agent = make_agent(RunConfig(algo=algo), d, a)
@@ -182,7 +182,7 @@ def update_floor(algo: str, repeats: int) -> tuple[float, float]:
     holder = [state]
 
     def one_update() -> None:  # as the loop calls it: donated state, next behaviour included
-        holder[0], m, behaviour = agent.train_step(holder[0], batch, obs)
+        holder[0], m, _, behaviour = agent.train_step(holder[0], batch, obs)
         jax.block_until_ready((m, behaviour))
 
     return best(one_update), best(lambda: jax.block_until_ready(products(mats)))

@@ -5,8 +5,8 @@ import tempfile
 
 import pytest
 
-from ermrl.jitcache import compile_cache_defaults
-from ermrl.threads import single_thread_defaults
+from ermrl.core.jitcache import compile_cache_defaults
+from ermrl.core.threads import single_thread_defaults
 
 # One thread per test process keeps runs reproducible and CI's two cores shared fairly; the same
 # defaults `ermrl train` sets.

@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ermrl.config import RunConfig
+from ermrl.core.config import RunConfig
 
 TINY = dict(hidden_sizes=(16, 16), warmup_steps=200, eval_every=300, eval_episodes=2,
             log_every=100, progress=False)

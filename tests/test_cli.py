@@ -153,8 +153,8 @@ def test_user_env_by_class_or_registering_module(tmp_path, env_id, monkeypatch):
 ])
 def test_python_api_refuses_wrong_types_before_writing(tmp_path, kw, message):
     import ermrl
-    from ermrl.config import RunConfig
-    from ermrl.errors import ConfigError
+    from ermrl.core.config import RunConfig
+    from ermrl.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match=re.escape(message)):
         ermrl.train(RunConfig(env="Pendulum-v1", out=tmp_path / "run", **kw))

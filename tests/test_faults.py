@@ -5,8 +5,9 @@ import errno
 
 import pytest
 
-from ermrl import checkpoint, results
 from ermrl.cli import main
+from ermrl.core import results
+from ermrl.training import checkpoint
 from test_reliability import RUN, without_speed
 
 ARGS = ["train", "--algo", "td3", *RUN]
@@ -60,7 +61,7 @@ def test_full_disk_in_a_csv_row_resumes_exactly(tmp_path, capsys, monkeypatch, r
 
 @pytest.mark.parametrize("site", ["config", "policy"])
 def test_full_disk_elsewhere_is_one_line_exit_4(tmp_path, capsys, monkeypatch, site):
-    from ermrl import policy
+    from ermrl.training import policy
 
     out = tmp_path / "run"
     module, name = (results, "write_json_atomic") if site == "config" else (policy,

@@ -1,4 +1,4 @@
-"""JAX's compilation cache for ermrl's runs (ermrl.jitcache): where it goes, when it is off, and
+"""JAX's compilation cache for ermrl's runs (ermrl.core.jitcache): where it goes, when it is off, and
 that a run served from it trains exactly as one that compiled everything."""
 
 import json
@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 from safetensors.numpy import load_file
 
-from ermrl import jitcache
-from ermrl.executors import child_env
-from ermrl.jitcache import MAX_BYTES, compile_cache_defaults, machine_tag
+from ermrl.core import jitcache
+from ermrl.core.jitcache import MAX_BYTES, compile_cache_defaults, machine_tag
+from ermrl.studies.executors import child_env
 from helpers import snapshot
 from test_options import TINY_TRAIN
 from test_reliability import without_speed

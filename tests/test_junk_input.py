@@ -10,10 +10,10 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from ermrl import loop
 from ermrl.cli import main
-from ermrl.config import validate
-from ermrl.envs import make_env
+from ermrl.core.checks import validate
+from ermrl.training import loop
+from ermrl.training.envs import make_env
 
 FLAGS = ["--algo", "--env", "--total-steps", "--seed", "--replay", "--explore", "--batch-size",
          "--warmup-steps", "--lr", "--gamma", "--tau", "--hidden-sizes", "--eval-every",

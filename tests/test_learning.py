@@ -13,8 +13,8 @@ import csv
 
 import pytest
 
-from ermrl import loop
-from ermrl.config import ERMConfig, RunConfig
+from ermrl.core.config import ERMConfig, RunConfig
+from ermrl.training import loop
 
 SOLVED = -300.0
 FINAL_FLOOR = -900.0  # the untrained policy scores about -1600, a random one about -1250

@@ -9,10 +9,10 @@ import time
 
 import pytest
 
-from ermrl import locks, results
 from ermrl.cli import main
-from ermrl.errors import RunDirError
-from ermrl.executors import WORK
+from ermrl.core import locks, results
+from ermrl.core.errors import RunDirError
+from ermrl.studies.executors import WORK
 from helpers import ermrl, snapshot
 from test_reliability import stopped_run
 from test_sweep import write_grid

@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ermrl import loop, results
-from ermrl.config import (
+from ermrl.core import results
+from ermrl.core.config import (
     SETTINGS_GROUPS,
     AN2NConfig,
     CERConfig,
@@ -20,8 +20,9 @@ from ermrl.config import (
     TD3Config,
     to_dict,
 )
-from ermrl.explore import AN2N, make_explorer
+from ermrl.explore import AN2N, ExploreSettings, make_explorer
 from ermrl.replay import DualReplay, ReplaySettings, make_replay
+from ermrl.training import loop
 from helpers import tiny
 
 
@@ -60,8 +61,7 @@ def test_routing_warmup_and_eval_protocol(tmp_path):
                total_steps=900, an2n=AN2NConfig(gate="threshold", tau_sim=0.5))
     obs_dim, act_dim = 11, 3  # Hopper-v5
     replay = RecordedReplay(make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg)))
-    explorer = RecordedExplorer(make_explorer(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise,
-                                              obs_dim, False, cfg.gamma))
+    explorer = RecordedExplorer(make_explorer(ExploreSettings.of(cfg), obs_dim, False))
     run = loop.run(cfg, replay=replay, explorer=explorer)
     adds, flags, warm = replay.calls, explorer.calls, cfg.warmup_steps
     assert isinstance(replay.inner, DualReplay) and isinstance(explorer.inner, AN2N)

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from ermrl import checkpoint, loop, results
-from ermrl.config import EREConfig
-from ermrl.threads import XLA_ONE_THREAD, claimed_core, single_thread_defaults
+from ermrl.core import results
+from ermrl.core.config import EREConfig
+from ermrl.core.threads import XLA_ONE_THREAD, claimed_core, single_thread_defaults
+from ermrl.training import checkpoint, loop
 from helpers import ermrl, snapshot, tiny
 from test_reliability import without_speed
 
@@ -124,8 +125,8 @@ def test_one_list_of_algorithm_names():
     """config.Algo is the registry: every learner it names has an implementation, and the report
     orders the rows by it."""
     from ermrl.algos import REGISTRY
-    from ermrl.config import LEARNERS, RANDOM
-    from ermrl.report import ALGO_ORDER
+    from ermrl.core.config import LEARNERS, RANDOM
+    from ermrl.reports.report import ALGO_ORDER
 
     assert set(REGISTRY) == set(LEARNERS) and RANDOM not in LEARNERS
     assert (RANDOM, *LEARNERS) == ALGO_ORDER

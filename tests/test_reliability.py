@@ -12,9 +12,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ermrl import checkpoint, loop, results
 from ermrl.cli import main
-from ermrl.config import CERConfig, EREConfig
+from ermrl.core import results
+from ermrl.core.config import CERConfig, EREConfig
+from ermrl.training import checkpoint, loop
 from helpers import ermrl, snapshot, tiny
 
 TESTS = Path(__file__).parent

@@ -9,10 +9,11 @@ import pandas as pd
 import pytest
 from rliable import metrics
 
-from ermrl import report, results
-from ermrl.config import VARIANTS, RunConfig, to_dict
-from ermrl.report import ReportArgs
-from ermrl.report_html import make_report
+from ermrl.core import results
+from ermrl.core.config import VARIANTS, RunConfig, to_dict
+from ermrl.reports import report, stats
+from ermrl.reports.report import ReportArgs
+from ermrl.reports.report_html import make_report
 
 
 def fake_run(root, algo, variant, env, seed, returns, done=True, total=300):
@@ -109,18 +110,18 @@ def test_iqm_and_probability_of_improvement_equal_rliables():
     for n in (1, 2, 3, 5, 8):
         x, y = rng.normal(size=(n, 3)), rng.normal(size=(n + 2, 3))
         y[0] = x[0]
-        assert report.iqm(x)[0] == pytest.approx(metrics.aggregate_iqm(x))
-        assert report.probability_of_improvement(x, y) == pytest.approx(
+        assert stats.iqm(x)[0] == pytest.approx(metrics.aggregate_iqm(x))
+        assert stats.probability_of_improvement(x, y) == pytest.approx(
             metrics.probability_of_improvement(x, y))
     z = rng.normal(size=(4, 2))
-    assert report.probability_of_improvement(z, z) == pytest.approx(0.5)
+    assert stats.probability_of_improvement(z, z) == pytest.approx(0.5)
 
 
 def test_confidence_intervals_cover_the_point_and_are_reproducible(runs_dir):
     runs, evals = report.load_runs(runs_dir)
     sc = report.scores(runs, evals)
-    a1, p1 = report.aggregates(sc, 500, seed=3)
-    a2, p2 = report.aggregates(sc, 500, seed=3)
+    a1, p1 = stats.aggregates(sc, 500, seed=3)
+    a2, p2 = stats.aggregates(sc, 500, seed=3)
     assert a1.equals(a2) and p1.equals(p2)
     assert ((a1.ci_low <= a1.iqm + 1e-12) & (a1.iqm <= a1.ci_high + 1e-12)).all()
     assert set(p1.comparison) == {"TD3+ERM > TD3"}
@@ -135,17 +136,17 @@ def test_confidence_intervals_do_not_hang_on_numpys_global_rng():
             for s, f in enumerate(rng.normal(mu, 1.0, 5))]
     sc = pd.DataFrame(rows)
     np.random.seed(1)
-    a1, p1 = report.aggregates(sc, 300, seed=3)
+    a1, p1 = stats.aggregates(sc, 300, seed=3)
     after = np.random.random()
     np.random.seed(2)
-    a2, p2 = report.aggregates(sc, 300, seed=3)
+    a2, p2 = stats.aggregates(sc, 300, seed=3)
     assert a1.equals(a2) and p1.equals(p2)
     np.random.seed(1)
     assert np.random.random() == after  # the caller's global state is left as it was
     # A row added in between (same normalisation) moves no other row's CI.
     mid = sc[sc.label == "SAC"].assign(label="SAC+LINEAR", variant="linear")
     mid = mid.assign(final=mid.final + (sc.groupby("label").final.mean().diff().iloc[-1]) / 2)
-    a3, _ = report.aggregates(pd.concat([sc, mid]), 300, seed=3)
+    a3, _ = stats.aggregates(pd.concat([sc, mid]), 300, seed=3)
     assert a3[a3.row != "SAC+LINEAR"].reset_index(drop=True).equals(a1)
 
 
@@ -183,14 +184,14 @@ def test_replay_baselines_are_rows_in_the_paper_order(tmp_path):
     runs, evals = report.load_runs(root)
     rows = list(dict.fromkeys(report.table1(runs, report.scores(runs, evals), "final").row))
     assert rows == ["SAC", "SAC+ERM", "SAC+PER", "SAC+LAP", "SAC+ERE", "SAC+CER"]
-    _, poi = report.aggregates(report.scores(runs, evals), 200, 0)
+    _, poi = stats.aggregates(report.scores(runs, evals), 200, 0)
     assert len(poi) == 5  # each scheme against SAC with uniform replay
 
 
 def test_verdicts_follow_the_declared_analysis(runs_dir, tmp_path, capsys):
     """The folder's analysis.json decides the metric and the family; the verdict table is written
     per env as Markdown, CSV and LaTeX; a bad --analysis is one line and writes nothing."""
-    from ermrl import analysis
+    from ermrl.studies import analysis
 
     analysis.write(runs_dir, analysis.Analysis("final", (("erm", "base"),), declared="before"))
     out = tmp_path / "rep"

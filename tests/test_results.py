@@ -8,8 +8,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ermrl import load_policy, loop, results
-from ermrl.config import AN2NConfig, RunConfig, from_dict, to_dict
+from ermrl import load_policy
+from ermrl.core import results
+from ermrl.core.config import AN2NConfig, RunConfig, from_dict, to_dict
+from ermrl.training import loop
 from helpers import tiny
 
 
@@ -48,7 +50,7 @@ def test_tensorboard_logging(tmp_path):
 
 @pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
 def test_atomic_writes_take_the_mode_of_the_users_umask(tmp_path, umask):
-    from ermrl.atomic import write_bytes_atomic
+    from ermrl.core.atomic import write_bytes_atomic
 
     old = os.umask(umask)
     try:
@@ -59,8 +61,8 @@ def test_atomic_writes_take_the_mode_of_the_users_umask(tmp_path, umask):
 
 
 def test_a_random_run_releases_its_lock(tmp_path):
-    from ermrl import loop
-    from ermrl.config import RunConfig
+    from ermrl.core.config import RunConfig
+    from ermrl.training import loop
 
     d = loop.run(RunConfig(algo="random", env="Pendulum-v1", total_steps=200, eval_every=100,
                            eval_episodes=1, out=tmp_path / "r", progress=False))

@@ -7,7 +7,7 @@ import pytest
 import torch
 from gymnasium import spaces
 
-from ermrl.config import ERMConfig, PERConfig
+from ermrl.core.config import ERMConfig, PERConfig
 from ermrl.replay import (
     DualReplay,
     PrioritizedReplay,

@@ -7,11 +7,12 @@ from pathlib import Path
 
 import pytest
 
-from ermrl import results
-from ermrl.config import to_dict
-from ermrl.errors import ConfigError, RunDirError
-from ermrl.ray_backend import ray_task
-from ermrl.sweep import apply_settings, expand, load_grid, parse_grid, plan
+from ermrl.core import results
+from ermrl.core.config import to_dict
+from ermrl.core.errors import ConfigError, RunDirError
+from ermrl.studies.grids import apply_settings, expand, load_grid, parse_grid
+from ermrl.studies.ray_backend import ray_task
+from ermrl.studies.sweep import plan
 from helpers import ermrl, snapshot
 
 TESTS = Path(__file__).parent
@@ -185,7 +186,7 @@ def test_a_worker_that_exits_0_without_a_finished_run_is_a_failure(tmp_path, mon
     import subprocess
     import sys
 
-    from ermrl import executors
+    from ermrl.studies import executors
 
     def quiet_exit(config, name, work, cores=None):
         work.mkdir(parents=True, exist_ok=True)
@@ -210,8 +211,8 @@ def test_the_pool_announces_its_cores_while_it_runs(tmp_path, monkeypatch):
     import subprocess
     import sys
 
-    from ermrl import executors
-    from ermrl.threads import try_lock_core
+    from ermrl.core.threads import try_lock_core
+    from ermrl.studies import executors
 
     free_while_running = []
 
@@ -264,8 +265,8 @@ def test_ray_backend_on_a_local_two_cpu_instance(tmp_path):
 def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
     import re
 
-    from ermrl.executors import slot_cores
-    from ermrl.threads import try_lock_core
+    from ermrl.core.threads import try_lock_core
+    from ermrl.studies.executors import slot_cores
 
     cores = sorted(os.sched_getaffinity(0))
     assert slot_cores(len(cores) + 1) == [{c} for c in cores] + [{cores[0]}]
@@ -291,7 +292,7 @@ def test_pool_workers_land_on_distinct_cores_unless_told_not_to(tmp_path):
 @pytest.mark.skipif(not hasattr(os, "sched_getaffinity") or len(os.sched_getaffinity(0)) < 2,
                     reason="needs CPU affinity and two cores")
 def test_ray_tasks_claim_distinct_free_cores_and_give_them_back(tmp_path):
-    from ermrl.threads import claimed_core
+    from ermrl.core.threads import claimed_core
 
     cores = sorted(os.sched_getaffinity(0))
     with claimed_core(tmp_path) as a, claimed_core(tmp_path) as b:
@@ -308,7 +309,7 @@ def test_a_second_sweep_on_a_running_sweeps_folder_is_refused(tmp_path):
                       random=True, overrides={"total_steps": 200, "eval_every": 100,
                                               "eval_episodes": 1})
     out = tmp_path / "runs"
-    from ermrl.executors import WORK
+    from ermrl.studies.executors import WORK
 
     (out / WORK).mkdir(parents=True)
     held = results.RunLock(out / WORK, "swept").acquire()  # a sweep that is running
@@ -327,7 +328,7 @@ def test_dry_run_names_what_a_running_sweep_holds(tmp_path):
     import subprocess
     import sys
 
-    from ermrl.executors import WORK
+    from ermrl.studies.executors import WORK
 
     grid = write_grid(tmp_path / "grid.toml", algos=["td3"], envs=["Pendulum-v1"], seeds=[0, 1])
     out = tmp_path / "runs"

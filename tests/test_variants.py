@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
-from ermrl import results
-from ermrl.errors import ConfigError
-from ermrl.sweep import expand, load_grid, parse_grid
+from ermrl.core import results
+from ermrl.core.errors import ConfigError
+from ermrl.studies.grids import expand, load_grid, parse_grid
 from helpers import ermrl, snapshot
 
 TINY = """
@@ -96,7 +96,8 @@ def test_a_list_may_only_name_built_ins():
 
 
 def test_variant_name_flag_is_checked():
-    from ermrl.config import RunConfig, validate
+    from ermrl.core.checks import validate
+    from ermrl.core.config import RunConfig
 
     validate(RunConfig(variant_name="mine-2"))
     for bad in ("erm", "Mine", "random", "a b"):

@@ -5,8 +5,8 @@ import builtins
 
 import pytest
 
-from ermrl import loop
 from ermrl.cli import main
+from ermrl.training import loop
 from helpers import snapshot, tiny
 
 pytest.importorskip("imageio", reason="the video extra is not installed")

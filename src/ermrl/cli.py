@@ -17,7 +17,7 @@ from typing import Literal, TypeVar
 import tyro
 
 from ermrl import __version__
-from ermrl.errors import ErmrlError, WriteError
+from ermrl.core.errors import ErmrlError, WriteError
 
 T = TypeVar("T")
 
@@ -83,16 +83,16 @@ def expand_shorthands(args: Sequence[str]) -> list[str]:
 
 
 def cmd_train(args: Sequence[str]) -> int:
-    from ermrl.config import RunConfig
+    from ermrl.core.config import RunConfig
 
     cfg = parse(RunConfig, expand_shorthands(args), "ermrl train")
-    from ermrl.loop import run
+    from ermrl.training.loop import run
 
     return _done(run(cfg))
 
 
 def _done(run_dir: Path) -> int:
-    from ermrl import results
+    from ermrl.core import results
 
     rows = results.read_csv(run_dir / results.EVAL)
     n = len([k for k in rows[-1] if k.startswith("return_")])
@@ -115,7 +115,7 @@ class ResumeArgs:
 
 def cmd_resume(args: Sequence[str]) -> int:
     a = parse(ResumeArgs, args, "ermrl resume")
-    from ermrl.loop import resume
+    from ermrl.training.loop import resume
 
     return _done(resume(a.run_dir, a.cpu))
 
@@ -141,8 +141,9 @@ class EvaluateArgs:
 
 
 def cmd_evaluate(args: Sequence[str]) -> int:
-    from ermrl import load_policy, results
-    from ermrl.config import RANDOM
+    from ermrl import load_policy
+    from ermrl.core import results
+    from ermrl.core.config import RANDOM
 
     a = parse(EvaluateArgs, args, "ermrl evaluate")
     episodes = a.episodes if a.episodes is not None else (1 if a.video else 10)
@@ -155,7 +156,7 @@ def cmd_evaluate(args: Sequence[str]) -> int:
     if config["algo"] == RANDOM:
         raise UsageError(f"'{a.run_dir}' is a random-policy run: it has no trained policy")
     if a.video is not None:
-        from ermrl import video
+        from ermrl.training import video
 
         video.check_target(a.video)
         policy = load_policy(a.run_dir)
@@ -165,8 +166,8 @@ def cmd_evaluate(args: Sequence[str]) -> int:
         print(f"{a.video}: {len(images)} frames at {fps:g} fps of {config['algo']} on "
               f"{config['env']}")
         return 0
-    from ermrl.envs import make_env
-    from ermrl.evaluate import episode_returns, evaluate
+    from ermrl.training.envs import make_env
+    from ermrl.training.evaluate import episode_returns, evaluate
 
     policy = load_policy(a.run_dir)
     # The numpy policy acts in the env's own units, as a deployed policy would.
@@ -180,14 +181,14 @@ def cmd_evaluate(args: Sequence[str]) -> int:
 
 
 def cmd_sweep(args: Sequence[str]) -> int:
-    from ermrl.sweep import SweepArgs, run_sweep
+    from ermrl.studies.sweep import SweepArgs, run_sweep
 
     return run_sweep(parse(SweepArgs, args, "ermrl sweep"))
 
 
 def cmd_report(args: Sequence[str]) -> int:
-    from ermrl.report import ReportArgs
-    from ermrl.report_html import make_report
+    from ermrl.reports.report import ReportArgs
+    from ermrl.reports.report_html import make_report
 
     return make_report(parse(ReportArgs, args, "ermrl report"))
 
@@ -207,8 +208,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0
     name, rest = argv[0], argv[1:]
     if name in ("train", "resume", "evaluate", "sweep"):
-        from ermrl.jitcache import compile_cache_defaults
-        from ermrl.threads import single_thread_defaults
+        from ermrl.core.jitcache import compile_cache_defaults
+        from ermrl.core.threads import single_thread_defaults
 
         single_thread_defaults()
         compile_cache_defaults()

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from ermrl.config import AN2NConfig, ERMConfig
-from ermrl.dilemma import DilemmaMemory, Episode, return_to_go, select_dilemma_states
+from ermrl.core.config import AN2NConfig, ERMConfig
 from ermrl.explore import AN2N, KeyGate
+from ermrl.explore.dilemma import DilemmaMemory, Episode, return_to_go, select_dilemma_states
 
 D = 6
 
@@ -66,7 +66,7 @@ def test_truncation_bootstraps_termination_does_not():
     value = lambda s: np.full(len(s), 100.0)
     trunc = episode([1.0, 1.0], terminated=False, truncated=True)
     term = episode([1.0, 1.0], terminated=True, truncated=False)
-    from ermrl.dilemma import score_episode
+    from ermrl.explore.dilemma import score_episode
 
     np.testing.assert_allclose(score_episode(trunc, "return_to_go", 0.5, value, None),
                                [1 + 0.5 * (1 + 50), 1 + 50])

@@ -5,10 +5,10 @@ import json
 
 import pytest
 
-from ermrl import analysis
-from ermrl.analysis import Analysis
-from ermrl.errors import ConfigError
-from ermrl.sweep import parse_grid
+from ermrl.core.errors import ConfigError
+from ermrl.studies import analysis
+from ermrl.studies.analysis import Analysis
+from ermrl.studies.grids import parse_grid
 
 GRID = {"algos": ["sac"], "envs": ["Pendulum-v1"], "variants": ["base", "erm", "linear"]}
 
@@ -73,7 +73,7 @@ def test_a_grid_file_names_an_analysis(tmp_path):
 
 
 def test_a_sweep_refuses_a_bad_or_changed_analysis_before_writing(tmp_path):
-    from ermrl.sweep import SweepArgs, run_sweep
+    from ermrl.studies.sweep import SweepArgs, run_sweep
 
     grid = tmp_path / "g.toml"
     grid.write_text('algos = ["td3"]\nenvs = ["Pendulum-v1"]\nvariants = ["base", "erm"]\n'

@@ -11,7 +11,8 @@ from scipy import stats
 
 from ermrl.algos import make_agent
 from ermrl.algos.common import critic_loss, huber, mse
-from ermrl.config import CERConfig, EREConfig, RunConfig
+from ermrl.core.config import CERConfig, EREConfig, RunConfig
+from ermrl.core.types import Batch
 from ermrl.replay import (
     CombinedReplay,
     EREReplay,
@@ -28,7 +29,6 @@ from ermrl.replay import (
     uniform,
 )
 from ermrl.replay.sumtree import MinTree, SumTree
-from ermrl.types import Batch
 
 
 def tagged(capacity, n):
@@ -236,9 +236,9 @@ def test_algorithms_report_the_larger_twin_td_error_per_sample(algo):
               rng.uniform(-1, 1, (8, 2)).astype(np.float32),
               rng.normal(size=8).astype(np.float32), rng.normal(size=(8, 3)).astype(np.float32),
               np.zeros(8, np.float32))
-    _, m = agent.update(state, b)
-    td2 = np.mean(np.asarray(m["td_abs"]) ** 2)
-    assert m["td_abs"].shape == (8,) and np.all(np.asarray(m["td_abs"]) >= 0)
+    _, m, td = agent.update(state, b)
+    td2 = np.mean(np.asarray(td) ** 2)
+    assert td.shape == (8,) and np.all(np.asarray(td) >= 0)
     # the loss sums each critic's mean squared error: max_j d_j^2 <= sum_j d_j^2 <= n max_j d_j^2
     n = 1 if algo == "ddpg" else 2
     assert td2 * (1 - 1e-5) <= float(m["critic_loss"]) <= n * td2 * (1 + 1e-5)

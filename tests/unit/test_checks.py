@@ -6,18 +6,17 @@ import math
 
 import pytest
 
-from ermrl.checks import check_config
-from ermrl.config import (
+from ermrl.core.checks import validate
+from ermrl.core.config import (
     SETTINGS_GROUPS,
     AN2NConfig,
     EREConfig,
     RunConfig,
     SACConfig,
     TD3Config,
-    at_least,
-    within,
 )
-from ermrl.errors import ConfigError
+from ermrl.core.errors import ConfigError
+from ermrl.core.fields import at_least, within
 
 # Numeric fields that take any value of their type (or that a combination or the machine checks).
 FREE = {"seed", "cpu", "sac.target_entropy", "sac.log_std_min", "sac.log_std_max"}
@@ -47,7 +46,7 @@ def test_settings_groups_are_runconfigs_nested_groups():
 
 
 def test_defaults_pass_their_own_checks():
-    check_config(RunConfig())
+    validate(RunConfig())
 
 
 def test_bounds_open_and_closed():
@@ -71,10 +70,10 @@ def test_bounds_open_and_closed():
 ])
 def test_each_refusal_names_its_flag_and_value(cfg, says):
     with pytest.raises(ConfigError, match=None) as e:
-        check_config(cfg)
+        validate(cfg)
     assert says in str(e.value)
 
 
 def test_unset_options_are_not_checked():
-    check_config(RunConfig(max_episode_steps=None, sac=SACConfig(alpha=None),
+    validate(RunConfig(max_episode_steps=None, sac=SACConfig(alpha=None),
                            an2n=AN2NConfig(target_fraction=None)))

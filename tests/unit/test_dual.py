@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from ermrl.config import ERMConfig
+from ermrl.core.config import ERMConfig
 from ermrl.replay import DualReplay, Storage, Transition, key_count, key_fraction, linear, uniform
 
 T = 1_000_000
@@ -100,7 +100,7 @@ def test_uniform_within_buffer_option():
 def test_each_buffer_samples_with_a_sampler_of_its_own():
     """ERM with PER inside each buffer: a row's index names its buffer, its TD error reaches that
     buffer's sum tree, and a high-priority row of each buffer is drawn more than its share."""
-    from ermrl.config import ERMConfig
+    from ermrl.core.config import ERMConfig
     from ermrl.replay import ReplaySettings, erm_replay
 
     r = erm_replay(1, 1, ReplaySettings(erm=ERMConfig(within_buffer="per", key_capacity=10,

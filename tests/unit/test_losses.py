@@ -7,13 +7,13 @@ import pytest
 from scipy import stats
 
 from ermrl.algos import ddpg, sac, td3
-from ermrl.algos.common import soft_update, td_target
-from ermrl.config import RunConfig
-from ermrl.networks import Actor, Critic, GaussianActor, squashed_log_prob
-from ermrl.types import Batch
+from ermrl.algos.common import LearnerSettings, soft_update, td_target
+from ermrl.algos.networks import Actor, Critic, GaussianActor, squashed_log_prob
+from ermrl.core.config import RunConfig
+from ermrl.core.types import Batch
 
 OBS, ACT, B = 3, 2, 16
-CFG = RunConfig(hidden_sizes=(32, 32))
+CFG = LearnerSettings.of(RunConfig(hidden_sizes=(32, 32)))
 
 
 def batch(seed=0, terminated=None):
@@ -57,7 +57,7 @@ def test_td3_critic_target_is_min_of_twin_target_critics():
     agent = td3.make(CFG, OBS, ACT)
     s = agent.init(jax.random.PRNGKey(0))
     b = batch()
-    _, metrics = agent.update(s, b)
+    _, metrics, _ = agent.update(s, b)
     actor, critic = Actor(CFG.hidden_sizes, ACT), Critic(CFG.hidden_sizes, n=2)
     _, k_noise = jax.random.split(s.key)
     a_next = td3.smoothed_target_action(actor.apply(s.actor_target, b.next_obs), k_noise, 0.2, 0.5)
@@ -75,18 +75,18 @@ def test_td3_critic_target_is_min_of_twin_target_critics():
 def test_td3_policy_delay():
     agent = td3.make(CFG, OBS, ACT)
     s0 = agent.init(jax.random.PRNGKey(0))
-    s1, m1 = agent.update(s0, batch(1))
+    s1, m1, _ = agent.update(s0, batch(1))
     assert leaves_equal(s1.actor, s0.actor) and leaves_equal(s1.actor_target, s0.actor_target)
     assert leaves_equal(s1.critic_target, s0.critic_target)
     assert not leaves_equal(s1.critic, s0.critic) and np.isnan(m1["actor_loss"])
-    s2, m2 = agent.update(s1, batch(2))
+    s2, m2, _ = agent.update(s1, batch(2))
     assert not leaves_equal(s2.actor, s1.actor) and np.isfinite(m2["actor_loss"])
     assert not leaves_equal(s2.actor_target, s1.actor_target)
     np.testing.assert_allclose(
         jax.tree.leaves(s2.critic_target)[0],
         0.005 * jax.tree.leaves(s2.critic)[0] + 0.995 * jax.tree.leaves(s1.critic_target)[0],
         atol=1e-6)
-    s3, _ = agent.update(s2, batch(3))
+    s3, _, _ = agent.update(s2, batch(3))
     assert leaves_equal(s3.actor, s2.actor)
 
 
@@ -94,7 +94,7 @@ def test_ddpg_target_on_a_hand_built_batch():
     agent = ddpg.make(CFG, OBS, ACT)
     s = agent.init(jax.random.PRNGKey(3))
     b = batch(4, terminated=np.arange(B) % 2 == 0)
-    _, metrics = agent.update(s, b)
+    _, metrics, _ = agent.update(s, b)
     actor, critic = Actor(CFG.hidden_sizes, ACT), Critic(CFG.hidden_sizes, n=1)
     q_next = critic.apply(s.critic_target, b.next_obs, actor.apply(s.actor_target, b.next_obs))[0]
     y = b.reward + 0.99 * (1 - b.terminated) * q_next
@@ -148,7 +148,7 @@ def test_sac_critic_loss_and_gaussian_head():
     agent = sac.make(CFG, OBS, ACT)
     s = agent.init(jax.random.PRNGKey(5))
     b = batch(6)
-    _, metrics = agent.update(s, b)
+    _, metrics, _ = agent.update(s, b)
     actor, critic = GaussianActor(CFG.hidden_sizes, ACT), Critic(CFG.hidden_sizes, n=2)
     _, k_next, _ = jax.random.split(s.key, 3)
     a_next, logp = sac.sample_action(*actor.apply(s.actor, b.next_obs), k_next)
@@ -162,8 +162,7 @@ def test_sac_critic_loss_and_gaussian_head():
 def test_sac_temperature_drives_entropy_to_target():
     """Toy bandit: r = -4 (a - 0.3)^2, terminal. The auto-tuned alpha must settle the policy's
     entropy near the target -dim(A) = -1."""
-    cfg = RunConfig(algo="sac", hidden_sizes=(32, 32), lr=3e-3)
-    agent = sac.make(cfg, 1, 1)
+    agent = sac.make(LearnerSettings.of(RunConfig(algo="sac", hidden_sizes=(32, 32), lr=3e-3)), 1, 1)
     s = agent.init(jax.random.PRNGKey(0))
     rng = np.random.default_rng(0)
     a = rng.uniform(-1, 1, (256, 1)).astype(np.float32)
@@ -171,7 +170,7 @@ def test_sac_temperature_drives_entropy_to_target():
               np.zeros((256, 1), np.float32), np.ones(256, np.float32))
     entropies = []
     for i in range(4000):
-        s, m = agent.update(s, b)
+        s, m, _ = agent.update(s, b)
         if i >= 3000:
             entropies.append(float(m["entropy"]))
     assert np.mean(entropies) == pytest.approx(-1.0, abs=0.25)
@@ -189,10 +188,11 @@ def test_train_step_is_update_then_behaviour_and_consumes_its_state(make):
     obs = np.random.default_rng(6).standard_normal(OBS).astype(np.float32)
     for i in range(4):
         before = fused
-        pure, m_pure = agent.update(pure, batch(10 + i))
-        fused, m_fused, (loc, scale) = agent.train_step(fused, batch(10 + i), obs)
+        pure, m_pure, td_pure = agent.update(pure, batch(10 + i))
+        fused, m_fused, td_fused, (loc, scale) = agent.train_step(fused, batch(10 + i), obs)
         assert leaves_equal(pure, fused)
         assert all(np.array_equal(m_pure[k], m_fused[k], equal_nan=True) for k in m_pure)
+        assert np.array_equal(td_pure, td_fused)
         want_loc, want_scale = agent.behaviour(fused, obs)
         assert np.array_equal(loc, want_loc) and np.array_equal(scale, want_scale)
         assert all(x.is_deleted() for x in jax.tree.leaves(before))

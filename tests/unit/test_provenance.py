@@ -5,7 +5,7 @@ import json
 import shutil
 import subprocess
 
-from ermrl import provenance, results
+from ermrl.core import provenance, results
 
 
 def test_source_hash_follows_the_package_files(tmp_path):
@@ -17,7 +17,7 @@ def test_source_hash_follows_the_package_files(tmp_path):
     (pkg / "__pycache__" / "x.py").write_text("ignored")
     (pkg / "notes.txt").write_text("not source")
     assert provenance.source_sha256.__wrapped__(pkg) == before
-    (pkg / "loop.py").write_text((pkg / "loop.py").read_text() + "\n# changed\n")
+    (pkg / "training/loop.py").write_text((pkg / "training/loop.py").read_text() + "\n# changed\n")
     assert provenance.source_sha256.__wrapped__(pkg) != before
 
 

@@ -6,9 +6,10 @@ import socket
 
 import pytest
 
-from ermrl import ray_backend, results
-from ermrl.errors import ConfigError
-from ermrl.ray_backend import Inbox, checkpoint_files, task_resources, write_checkpoint
+from ermrl.core import results
+from ermrl.core.errors import ConfigError
+from ermrl.studies import ray_backend
+from ermrl.studies.ray_backend import Inbox, checkpoint_files, task_resources, write_checkpoint
 
 
 def a_run(d, host="elsewhere"):
@@ -86,9 +87,9 @@ def test_ray_resources_come_from_the_environment_or_one_clear_line(monkeypatch):
 
 def test_an_unshared_node_runs_in_a_temporary_folder_though_it_sees_the_sweeps(tmp_path,
                                                                               monkeypatch):
-    from ermrl.config import to_dict
-    from ermrl.executors import WORK
-    from ermrl.sweep import expand, parse_grid
+    from ermrl.core.config import to_dict
+    from ermrl.studies.executors import WORK
+    from ermrl.studies.grids import expand, parse_grid
 
     grid = parse_grid({"algos": [], "envs": ["Pendulum-v1"], "random": True,
                        "overrides": {"total_steps": 100, "eval_every": 100, "eval_episodes": 1}})

@@ -9,59 +9,59 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from ermrl import verdicts
-from ermrl.analysis import Analysis
+from ermrl.reports import significance, verdicts
+from ermrl.studies.analysis import Analysis
 
 
 def test_permutation_p_by_hand():
     # 20 splits of 6 runs into 3 + 3; only the observed split and its mirror are as extreme
-    assert verdicts.permutation_p([1, 2, 3], [4, 5, 6])[0] == pytest.approx(2 / 20)
+    assert significance.permutation_p([1, 2, 3], [4, 5, 6])[0] == pytest.approx(2 / 20)
     # pooled 0,0,1,1,2,2: |diff| >= 4/3 when X sums to <= 1 ({0,0,1} twice) or >= 5 ({1,2,2} twice)
-    assert verdicts.permutation_p([0, 0, 1], [1, 2, 2])[0] == pytest.approx(4 / 20)
-    assert verdicts.permutation_p([3, 1, 2], [2, 1, 3])[0] == pytest.approx(1.0)
+    assert significance.permutation_p([0, 0, 1], [1, 2, 2])[0] == pytest.approx(4 / 20)
+    assert significance.permutation_p([3, 1, 2], [2, 1, 3])[0] == pytest.approx(1.0)
     # 2 + 3 = 10 splits: for {4, 5} against {1, 2, 3} (2.5) the split {1, 2} is as far the other
     # way (-2.5); for {10, 11} against {1, 2, 3} (8.5) no other split is (the next, {1, 2}: -6.5)
-    assert verdicts.permutation_p([4, 5], [1, 2, 3])[0] == pytest.approx(2 / 10)
-    assert verdicts.permutation_p([10, 11], [1, 2, 3])[0] == pytest.approx(1 / 10)
-    assert verdicts.smallest_p(5, 5) == pytest.approx(2 / 252)
-    assert verdicts.smallest_p(2, 3) == pytest.approx(1 / 10)
-    assert verdicts.smallest_p(15, 15) == pytest.approx(1 / 20_001)
+    assert significance.permutation_p([4, 5], [1, 2, 3])[0] == pytest.approx(2 / 10)
+    assert significance.permutation_p([10, 11], [1, 2, 3])[0] == pytest.approx(1 / 10)
+    assert significance.smallest_p(5, 5) == pytest.approx(2 / 252)
+    assert significance.smallest_p(2, 3) == pytest.approx(1 / 10)
+    assert significance.smallest_p(15, 15) == pytest.approx(1 / 20_001)
 
 
 def test_random_splits_agree_with_every_split():
     rng = np.random.default_rng(3)
     x, y = rng.normal(0.8, 1, 8), rng.normal(0, 1, 8)  # C(16, 8) = 12,870 splits
-    exact = verdicts.permutation_p(x, y)[0]
-    _, is_exact = verdicts.split_masks(8, 8)
+    exact = significance.permutation_p(x, y)[0]
+    _, is_exact = significance.split_masks(8, 8)
     assert is_exact
-    sampled = verdicts.permutation_p(x, y, max_exact=100)[0]  # 20,000 random splits
-    assert sampled == verdicts.permutation_p(x, y, max_exact=100)[0]  # a fixed seed
+    sampled = significance.permutation_p(x, y, max_exact=100)[0]  # 20,000 random splits
+    assert sampled == significance.permutation_p(x, y, max_exact=100)[0]  # a fixed seed
     assert abs(sampled - exact) < 0.01 and 0.001 < exact < 0.99
-    _, is_exact = verdicts.split_masks(15, 15)
+    _, is_exact = significance.split_masks(15, 15)
     assert not is_exact
 
 
 def test_holm_by_hand():
     # sorted 0.005 x 4 = 0.02, 0.01 x 3 = 0.03, 0.03 x 2 = 0.06, 0.04 x 1 -> max(0.06, 0.04)
-    np.testing.assert_allclose(verdicts.holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
-    np.testing.assert_allclose(verdicts.holm([0.5, 0.9]), [1.0, 1.0])
-    np.testing.assert_allclose(verdicts.holm([0.02]), [0.02])
+    np.testing.assert_allclose(significance.holm([0.01, 0.04, 0.03, 0.005]), [0.03, 0.06, 0.06, 0.02])
+    np.testing.assert_allclose(significance.holm([0.5, 0.9]), [1.0, 1.0])
+    np.testing.assert_allclose(significance.holm([0.02]), [0.02])
 
 
 def test_welch_interval_and_power_seeds():
     rng = np.random.default_rng(1)
     x, y = rng.normal(1, 1, 7), rng.normal(0, 2, 5)
-    d, lo, hi = verdicts.welch(x, y)
+    d, lo, hi = significance.welch(x, y)
     ci = stats.ttest_ind(x, y, equal_var=False).confidence_interval(0.95)
     assert d == pytest.approx(x.mean() - y.mean())
     assert (lo, hi) == pytest.approx((ci.low, ci.high))
     # difference 1, variances 1 + 1 at 0.05 and 80%: (1.96 + 0.84)^2 * 2 = 15.7 -> 16
     a, b = np.array([1.0, 0.0, 2.0]), np.array([0.0, -1.0, 1.0])
-    assert verdicts.seeds_for_power(a, b, 0.05) == math.ceil(
+    assert significance.seeds_for_power(a, b, 0.05) == math.ceil(
         (stats.norm.ppf(0.975) + stats.norm.ppf(0.8)) ** 2 * 2 / 1)
-    assert verdicts.seeds_for_power(a, a, 0.05) is None
+    assert significance.seeds_for_power(a, a, 0.05) is None
     # 2/252 < 0.01 at five a side, 2/70 > 0.01 at four; 2/20 > 0.05 > 2/70
-    assert verdicts.reachable_seeds(0.01) == 5 and verdicts.reachable_seeds(0.05) == 4
+    assert significance.reachable_seeds(0.01) == 5 and significance.reachable_seeds(0.05) == 4
 
 
 @pytest.mark.parametrize("n", [5, 10])
@@ -70,8 +70,8 @@ def test_null_family_wise_rate(n):
     alpha + 0.02 of the families (at 5 seeds no verdict is reachable: 8 x 2/252 > 0.05)."""
     rng = np.random.default_rng(20261218 + n)
     x, y = rng.standard_normal((2000, 8, n)), rng.standard_normal((2000, 8, n))
-    p = verdicts.permutation_p(x, y)
-    rate = np.mean([(verdicts.holm(row) < 0.05).any() for row in p])
+    p = significance.permutation_p(x, y)
+    rate = np.mean([(significance.holm(row) < 0.05).any() for row in p])
     assert rate <= 0.05 + 0.02
 
 
@@ -83,9 +83,9 @@ def test_a_planted_effect_is_found():
     rng = np.random.default_rng(7)
     x, y = rng.standard_normal((2000, 8, 10)), rng.standard_normal((2000, 8, 10))
     x[:, 0] += 2.0
-    p = verdicts.permutation_p(x, y)
+    p = significance.permutation_p(x, y)
     assert np.mean(p[:, 0] < 0.05) >= 0.90
-    assert np.mean([verdicts.holm(row)[0] < 0.05 for row in p]) >= 0.85
+    assert np.mean([significance.holm(row)[0] < 0.05 for row in p]) >= 0.85
 
 
 def _runs(arms: dict[str, list[float]], algo="td3", env="E-v0"):
@@ -149,7 +149,7 @@ def test_against_pairs_are_a_family_of_their_own():
     both = verdicts.family(sc, ev, plan, extra=[("lin", "erm"), ("base", "erm")]).rows
     assert list(both.family) == ["planned", "--against"]  # base > erm is erm > base: dropped
     assert both.iloc[0].p_holm == alone.iloc[0].p_holm == pytest.approx(2 / 252)
-    assert verdicts.reachable_seeds(0.01 / 201) is None  # below the random-split floor: no hang
+    assert significance.reachable_seeds(0.01 / 201) is None  # below the random-split floor: no hang
 
 
 def test_kruskal_wallis_is_per_algorithm():

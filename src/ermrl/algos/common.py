@@ -9,6 +9,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from ermrl.core.config import RunConfig
+from ermrl.core.settings import LAPConfig, SACConfig, TD3Config
+
 Params = Any
 Metrics = dict[str, jax.Array]
 
@@ -20,8 +23,10 @@ class Agent(NamedTuple):
     - act(state, obs) -> deterministic action in [-1, 1] (evaluation; SAC: tanh of the mean)
     - behaviour(state, obs) -> (loc, scale): DDPG/TD3 (mu(s), 0); SAC the pre-tanh mean and std.
       Exploration (explore.py) turns these into the executed action.
-    - update(state, batch) -> (state, metrics)
-    - train_step(state, batch, obs) -> (state, metrics, behaviour(new state, obs)): the training
+    - update(state, batch) -> (state, metrics, td_abs): the pure update, jitted and not
+      donating (the exact-math tests step it from one state twice); td_abs is the per-row
+      |TD error| that a prioritised replay gets back, never a train.csv column
+    - train_step(state, batch, obs) -> (state, metrics, td_abs, behaviour(new state, obs)): the training
       loop's one call per update. It consumes `state` (its buffers are donated and reused for the
       new state, so the old one must not be used again) and returns the behaviour for the next
       observation under the new parameters, which saves the loop a second call per env step.
@@ -36,8 +41,8 @@ class Agent(NamedTuple):
     init: Callable[[jax.Array], Any]
     act: Callable[[Any, jax.Array], jax.Array]
     behaviour: Callable[[Any, jax.Array], tuple[jax.Array, jax.Array]]
-    update: Callable[[Any, Any], tuple[Any, Metrics]]
-    train_step: Callable[[Any, Any, Any], tuple[Any, Metrics, tuple[jax.Array, jax.Array]]]
+    update: Callable[[Any, Any], tuple[Any, Metrics, jax.Array]]
+    train_step: Callable[[Any, Any, Any], tuple[Any, Metrics, jax.Array, tuple[jax.Array, jax.Array]]]
     q: Callable[[Any, jax.Array, jax.Array], jax.Array]
     actor_params: Callable[[Any], Params]
     metric_names: tuple[str, ...]
@@ -45,7 +50,7 @@ class Agent(NamedTuple):
 
 
 def bundle(name: str, stochastic: bool, init: Callable[[jax.Array], Any],
-           update: Callable[[Any, Any], tuple[Any, Metrics]],
+           update: Callable[[Any, Any], tuple[Any, Metrics, jax.Array]],
            act: Callable[[Params, jax.Array], jax.Array],
            behaviour: Callable[[Params, jax.Array], tuple[jax.Array, jax.Array]],
            q: Callable[[Params, jax.Array, jax.Array], jax.Array],
@@ -57,9 +62,9 @@ def bundle(name: str, stochastic: bool, init: Callable[[jax.Array], Any],
     call costs time per leaf of its arguments, and the full state has ~10x more leaves."""
     act_j, behaviour_j, q_j = jax.jit(act), jax.jit(behaviour), jax.jit(q)
 
-    def train_step(s: Any, b: Any, obs: jax.Array) -> tuple[Any, Metrics, Any]:
-        s, metrics = update(s, b)
-        return s, metrics, behaviour(actor_of(s), obs)
+    def train_step(s: Any, b: Any, obs: jax.Array) -> tuple[Any, Metrics, jax.Array, Any]:
+        s, metrics, td = update(s, b)
+        return s, metrics, td, behaviour(actor_of(s), obs)
 
     return Agent(name, stochastic, init, lambda s, o: act_j(actor_of(s), o),
                  lambda s, o: behaviour_j(actor_of(s), o), jax.jit(update),
@@ -132,8 +137,28 @@ def critic_loss(kind: str, alpha: float = 0.4, kappa: float = 1.0) -> CriticLoss
     return loss
 
 
-def make_critic_loss(cfg: Any) -> CriticLoss:
-    return critic_loss(cfg.critic_loss, cfg.lap.alpha, cfg.lap.min_priority)
+class LearnerSettings(NamedTuple):
+    """What an algorithm's `make` is built from: a RunConfig's (`of`) learner fields and groups,
+    or anyone's own (a test's, a benchmark's)."""
+
+    hidden_sizes: tuple[int, ...] = RunConfig.hidden_sizes
+    lr: float = RunConfig.lr
+    gamma: float = RunConfig.gamma
+    tau: float = RunConfig.tau
+    critic_loss: str = "mse"
+    """'mse' (importance-weighted where the batch has weights), 'huber' (LAP) or 'pal'."""
+    lap: LAPConfig = LAPConfig()
+    td3: TD3Config = TD3Config()
+    sac: SACConfig = SACConfig()
+
+    @classmethod
+    def of(cls, cfg: RunConfig) -> LearnerSettings:
+        return cls(cfg.hidden_sizes, cfg.lr, cfg.gamma, cfg.tau, cfg.critic_loss, cfg.lap,
+                   cfg.td3, cfg.sac)
+
+
+def make_critic_loss(s: LearnerSettings) -> CriticLoss:
+    return critic_loss(s.critic_loss, s.lap.alpha, s.lap.min_priority)
 
 
 def td_abs(q: jax.Array, y: jax.Array) -> jax.Array:

@@ -20,6 +20,7 @@ import optax
 
 from ermrl.algos.common import (
     Agent,
+    LearnerSettings,
     adam_step,
     bundle,
     copy_tree,
@@ -28,8 +29,7 @@ from ermrl.algos.common import (
     td_abs,
     td_target,
 )
-from ermrl.config import RunConfig
-from ermrl.networks import Actor, Critic
+from ermrl.algos.networks import Actor, Critic
 
 
 class DDPGState(flax.struct.PyTreeNode):
@@ -42,7 +42,7 @@ class DDPGState(flax.struct.PyTreeNode):
     key: jax.Array
 
 
-def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
+def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=1)
     opt = optax.adam(cfg.lr)
     loss = make_critic_loss(cfg)
@@ -53,7 +53,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
         return DDPGState(pa, pc, copy_tree(pa), copy_tree(pc), opt.init(pa), opt.init(pc), key)
 
-    def update(s: DDPGState, b: Any) -> tuple[DDPGState, dict]:
+    def update(s: DDPGState, b: Any) -> tuple[DDPGState, dict, jax.Array]:
         # y = r + gamma * not_done * Q'(s', mu'(s'))
         q_next = critic.values(s.critic_target, b.next_obs, actor.apply(s.actor_target, b.next_obs))
         y = td_target(b.reward, b.terminated, q_next[0], cfg.gamma)
@@ -72,8 +72,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
         new = DDPGState(pa, pc, soft_update(s.actor_target, pa, cfg.tau),
                         soft_update(s.critic_target, pc, cfg.tau), actor_opt, critic_opt, s.key)
-        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(),
-                     "td_abs": td_abs(q, y)}
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}, td_abs(q, y)
 
     def act(pa: Any, obs: jax.Array) -> jax.Array:
         return actor.apply(pa, obs)

@@ -22,6 +22,7 @@ import optax
 
 from ermrl.algos.common import (
     Agent,
+    LearnerSettings,
     adam_step,
     bundle,
     copy_tree,
@@ -30,8 +31,7 @@ from ermrl.algos.common import (
     td_abs,
     td_target,
 )
-from ermrl.config import RunConfig
-from ermrl.networks import Critic, GaussianActor, squashed_log_prob
+from ermrl.algos.networks import Critic, GaussianActor, squashed_log_prob
 
 
 class SACState(flax.struct.PyTreeNode):
@@ -58,7 +58,7 @@ def soft_target(reward: jax.Array, terminated: jax.Array, q_next: jax.Array, log
     return td_target(reward, terminated, q_next.min(axis=0) - alpha * logp_next, gamma)
 
 
-def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
+def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     c = cfg.sac
     actor = GaussianActor(cfg.hidden_sizes, act_dim, c.log_std_min, c.log_std_max)
     critic = Critic(cfg.hidden_sizes, n=2)
@@ -75,7 +75,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         return SACState(pa, pc, copy_tree(pc), log_alpha, opt.init(pa), opt.init(pc),
                         opt.init(log_alpha), key)
 
-    def update(s: SACState, b: Any) -> tuple[SACState, dict]:
+    def update(s: SACState, b: Any) -> tuple[SACState, dict, jax.Array]:
         key, k_next, k_pi = jax.random.split(s.key, 3)
         alpha = jnp.exp(s.log_alpha) if auto else jnp.float32(c.alpha)
         a_next, logp_next = sample_action(*actor.apply(s.actor, b.next_obs), k_next)
@@ -96,19 +96,19 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         (la, logp), ga = jax.value_and_grad(actor_loss, has_aux=True)(s.actor)
         pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
 
-        def alpha_loss(log_alpha: jax.Array) -> jax.Array:
-            return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+        metrics = {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(), "alpha": alpha,
+                   "entropy": -logp.mean(), "alpha_loss": jnp.float32(jnp.nan)}
+        log_alpha, alpha_opt = s.log_alpha, s.alpha_opt
+        if auto:  # a fixed alpha has no loss to compute or step to take: NaN in train.csv
 
-        lt, gt = jax.value_and_grad(alpha_loss)(s.log_alpha)
-        if auto:
+            def alpha_loss(log_alpha: jax.Array) -> jax.Array:
+                return -jnp.mean(log_alpha * jax.lax.stop_gradient(logp + target_entropy))
+
+            metrics["alpha_loss"], gt = jax.value_and_grad(alpha_loss)(s.log_alpha)
             log_alpha, alpha_opt = adam_step(opt, gt, s.alpha_opt, s.log_alpha)
-        else:
-            log_alpha, alpha_opt = s.log_alpha, s.alpha_opt
         new = SACState(pa, pc, soft_update(s.critic_target, pc, cfg.tau), log_alpha, actor_opt,
                        critic_opt, alpha_opt, key)
-        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(),
-                     "td_abs": td_abs(q, y), "alpha": alpha,
-                     "alpha_loss": lt, "entropy": -logp.mean()}
+        return new, metrics, td_abs(q, y)
 
     def act(pa: Any, obs: jax.Array) -> jax.Array:
         return jnp.tanh(actor.apply(pa, obs)[0])
@@ -122,4 +122,4 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
 
     names = ("critic_loss", "actor_loss", "q_mean", "alpha", "alpha_loss", "entropy")
     return bundle("sac", True, init, update, act, behaviour, q, lambda s: s.actor,
-                  lambda s: s.critic, names)
+                  lambda s: s.critic, names, () if auto else ("alpha_loss",))

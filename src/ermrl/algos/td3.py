@@ -19,6 +19,7 @@ import optax
 
 from ermrl.algos.common import (
     Agent,
+    LearnerSettings,
     adam_step,
     bundle,
     copy_tree,
@@ -27,8 +28,7 @@ from ermrl.algos.common import (
     td_abs,
     td_target,
 )
-from ermrl.config import RunConfig
-from ermrl.networks import Actor, Critic
+from ermrl.algos.networks import Actor, Critic
 
 
 class TD3State(flax.struct.PyTreeNode):
@@ -49,7 +49,7 @@ def smoothed_target_action(mu_next: jax.Array, key: jax.Array, noise: float,
     return jnp.clip(mu_next + eps, -1.0, 1.0)
 
 
-def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
+def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=2)
     q1 = Critic(cfg.hidden_sizes, n=1)  # the first twin's parameters, sliced, for the actor
     opt = optax.adam(cfg.lr)
@@ -63,7 +63,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         return TD3State(pa, pc, copy_tree(pa), copy_tree(pc), opt.init(pa), opt.init(pc), key,
                         jnp.zeros((), jnp.int32))
 
-    def update(s: TD3State, b: Any) -> tuple[TD3State, dict]:
+    def update(s: TD3State, b: Any) -> tuple[TD3State, dict, jax.Array]:
         key, k_noise = jax.random.split(s.key)
         a_next = smoothed_target_action(actor.apply(s.actor_target, b.next_obs), k_noise,
                                         c.target_noise, c.noise_clip)
@@ -97,8 +97,7 @@ def make(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
         pa, actor_opt, at, ct, la = jax.lax.cond(updates % c.policy_delay == 0, actor_step, skip,
                                                  None)
         new = TD3State(pa, pc, at, ct, actor_opt, critic_opt, key, updates)
-        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean(),
-                     "td_abs": td_abs(q, y)}
+        return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}, td_abs(q, y)
 
     def act(pa: Any, obs: jax.Array) -> jax.Array:
         return actor.apply(pa, obs)

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
-from ermrl.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig, RunConfig
+from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig, RunConfig
+from ermrl.core.types import Transition
 from ermrl.replay.dual import DualReplay, SingleReplay, key_count, key_fraction
 from ermrl.replay.prioritized import (
     PrioritizedReplay,
@@ -24,7 +25,6 @@ from ermrl.replay.prioritized import (
 from ermrl.replay.recent import CombinedReplay, EREReplay, RecentSampler, ere_window
 from ermrl.replay.samplers import SAMPLERS, RankFn, RankSampler, Sampler, linear, uniform
 from ermrl.replay.storage import Storage
-from ermrl.types import Transition
 
 Replay = SingleReplay | DualReplay | CombinedReplay
 

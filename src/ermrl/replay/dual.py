@@ -11,10 +11,10 @@ import math
 
 import numpy as np
 
-from ermrl.config import ERMConfig
+from ermrl.core.config import ERMConfig
+from ermrl.core.types import Batch, Sample, Transition
 from ermrl.replay.samplers import RankFn, RankSampler, Sampler
 from ermrl.replay.storage import Storage
-from ermrl.types import Batch, Sample, Transition
 
 
 class LoopHooks:

@@ -11,11 +11,11 @@ import math
 
 import numpy as np
 
-from ermrl.config import EREConfig
+from ermrl.core.config import EREConfig
+from ermrl.core.types import Batch, Sample, Transition
 from ermrl.replay.dual import LoopHooks, SingleReplay
 from ermrl.replay.samplers import RankSampler
 from ermrl.replay.storage import Storage
-from ermrl.types import Batch, Sample, Transition
 
 
 def ere_window(n: int, eta: float, k: int, k_total: int, c_min: int, max_ep_len: int) -> int:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ermrl.types import Batch, Transition
+from ermrl.core.types import Batch, Transition
 
 
 class Storage:

@@ -28,10 +28,10 @@ from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.common.vec_env import VecEnv
 
-from ermrl.config import AN2NConfig, ERMConfig
-from ermrl.evaluate import episode_returns, evaluate
+from ermrl.core.config import AN2NConfig, ERMConfig
 from ermrl.explore import AN2N
 from ermrl.sb3.buffers import ERMReplayBuffer, ErmrlReplayBuffer, PrioritizedReplayBuffer, _config
+from ermrl.training.evaluate import episode_returns, evaluate
 
 
 class _Ermrl:

@@ -26,7 +26,7 @@ from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
-from ermrl.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig
+from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig
 from ermrl.replay import (
     CombinedReplay,
     EREReplay,

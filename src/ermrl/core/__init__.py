@@ -1,0 +1,1 @@
+"""Foundations: settings, the run-folder format, files, locks, threads, errors."""

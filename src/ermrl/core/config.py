@@ -1,0 +1,230 @@
+"""Typed, documented configuration. `tyro` turns `RunConfig` into the `ermrl train` CLI.
+
+Every default is the paper's (spec section 1 and 12) unless its docstring says otherwise. The resolved
+config is written to `config.json` in every run folder. Stdlib only; the settings groups live in
+settings.py, the constraint vocabulary in fields.py, and checks.py applies them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field, is_dataclass
+from pathlib import Path
+from typing import Any, Literal, get_args, get_origin, get_type_hints
+
+from ermrl.core.fields import (
+    AT_LEAST_0,
+    POSITIVE,
+    POSITIVE_NUMBER,
+    STEPS,
+    UNIT,
+    WIDTHS,
+    Check,
+    checked,
+    within,
+)
+from ermrl.core.settings import (
+    AN2NConfig,
+    CERConfig,
+    EREConfig,
+    ERMConfig,
+    LAPConfig,
+    PERConfig,
+    SACConfig,
+    TD3Config,
+)
+
+# The one list of algorithm names: the CLI (through Algo), grids, the report and plots read it, and
+# algos.REGISTRY must hold a learner of each (a test checks).
+Algo = Literal["ddpg", "td3", "sac", "random"]
+RANDOM = "random"  # the paper's Random row: evaluation of the uniform random policy, no learner
+SETTINGS_GROUPS = ("td3", "sac", "erm", "an2n", "per", "lap", "ere", "cer")  # RunConfig's nested ones
+LEARNERS: tuple[str, ...] = tuple(a for a in get_args(Algo) if a != RANDOM)
+ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
+ExploreKind = Literal["gaussian", "an2n"]
+
+VARIANT_NAME = re.compile(r"[a-z][a-z0-9_-]{0,39}")
+# Named (replay, explore) pairs: the variants of sweeps, folder names and report rows.
+VARIANTS: dict[str, tuple[str, str]] = {
+    "base": ("uniform", "gaussian"),
+    "erm": ("erm", "an2n"),
+    "linear": ("linear", "gaussian"),
+    "an2n": ("uniform", "an2n"),
+    "per": ("per", "gaussian"),
+    "lap": ("lap", "gaussian"),
+    "pal": ("pal", "gaussian"),
+    "ere": ("ere", "gaussian"),
+    "cer": ("cer", "gaussian"),
+}
+
+
+CUSTOM_NAME = Check(lambda v: VARIANT_NAME.fullmatch(v) is not None
+                    and v not in (*VARIANTS, RANDOM),
+                    "must be lower-case letters, digits, '-' or '_' (starting with a letter) "
+                    "and not a built-in variant's name")
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One training run: `ermrl train` flags, `ermrl.train(RunConfig(...))` in Python.
+
+    --erm is shorthand for the paper's method: --replay erm --explore an2n.
+    """
+
+    algo: Algo = "td3"
+    """Learning algorithm; 'random' evaluates the uniform random policy (the paper's Random row)."""
+    env: str = "HalfCheetah-v5"
+    """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
+    total_steps: int = checked(1_000_000, POSITIVE)
+    """Environment steps T, warm-up included."""
+    seed: int = 0
+    """Seed of everything: networks, noise, sampling, the training env (the eval env uses seed+100)."""
+    out: Path | None = None
+    """Run folder; default runs/<algo>-<variant>-<env>-s<seed>."""
+    overwrite: bool = False
+    """Replace a run already in --out."""
+
+    replay: ReplayKind = "uniform"
+    """Replay scheme: uniform, linear (recency-weighted), erm (key/non-key buffers), per
+    (prioritized), lap / pal (loss-adjusted prioritization / its uniform twin), ere (recent
+    experience), cer (newest transition in every batch). docs/replay.md."""
+    explore: ExploreKind = "gaussian"
+    """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
+    variant_name: str | None = checked(None, CUSTOM_NAME)
+    """Name of a custom variant (a sweep grid's [variants.NAME]) in folder names and reports;
+    unset: the built-in name of the (replay, explore) pair."""
+    expl_noise: float = checked(0.1, AT_LEAST_0)
+    """DDPG/TD3 baseline exploration std (x max_action); not used by SAC or AN2N."""
+
+    warmup_steps: int = checked(10_000, AT_LEAST_0)
+    """Uniform-random steps before learning starts."""
+    batch_size: int = checked(100, POSITIVE)
+    """Minibatch size (bs_sum)."""
+    buffer_size: int = checked(1_000_000, POSITIVE)
+    """Replay capacity (uniform and linear replay)."""
+    hidden_sizes: tuple[int, ...] = checked((256, 256), WIDTHS)
+    """Hidden layer widths of actor and critics."""
+    lr: float = checked(1e-3, POSITIVE_NUMBER)
+    """Adam learning rate of actor, critics and SAC temperature."""
+    gamma: float = checked(0.99, UNIT)
+    """Discount."""
+    tau: float = checked(0.005, within(0, 1, "("))
+    """Soft target update rate."""
+    update_every: int = checked(1, POSITIVE)
+    """Gradient updates happen every this many env steps after warm-up."""
+    updates_per_step: int = checked(1, POSITIVE)
+    """Updates at each such step, each on its own minibatch (SB3's gradient_steps; the
+    update-to-data ratio is updates_per_step / update_every)."""
+    max_episode_steps: int | None = checked(None, POSITIVE)
+    """Override the env's time limit."""
+
+    eval_every: int = checked(4000, POSITIVE)
+    """Evaluate every this many env steps (and at step 0 and at the end)."""
+    eval_episodes: int = checked(10, POSITIVE)
+    """Deterministic episodes per evaluation."""
+    log_every: int = checked(1000, POSITIVE)
+    """Write a train.csv row every this many env steps."""
+    tensorboard: bool = False
+    """Also log to TensorBoard (needs the 'tensorboard' extra)."""
+    progress: bool = True
+    """Show a progress bar when stderr is a terminal."""
+    cpu: int | Literal["auto"] | None = None
+    """Hold the run's process to this core (Linux); 'auto': to a core no other ermrl run holds
+    (its affinity as it is if every core is taken), for runs started side by side by hand.
+    Unset: free, so that a lone run's XLA pool computes on every core (docs/performance.md); a
+    sweep holds each of its workers to a core of its own."""
+    checkpoint_every: int = checked(50_000, Check(lambda v: v >= 0, "must be >= 0 (0 turns "
+                                                  "periodic checkpoints off)"))
+    """Write a checkpoint at the first episode boundary after every this many steps (and on
+    SIGINT/SIGTERM); 0 turns the periodic ones off. `ermrl resume` continues from it exactly."""
+    keep_checkpoint: bool = False
+    """Keep the last checkpoint (replay buffers included) after the run finishes."""
+    record_states: tuple[int, ...] = checked((), STEPS)
+    """Save the evaluation states and their Q values at the first evaluation at or after each
+    of these steps (states/step_<t>.npz; the paper's Figure 1 diagnostic)."""
+
+    td3: TD3Config = field(default_factory=TD3Config)
+    sac: SACConfig = field(default_factory=SACConfig)
+    erm: ERMConfig = field(default_factory=ERMConfig)
+    an2n: AN2NConfig = field(default_factory=AN2NConfig)
+    per: PERConfig = field(default_factory=PERConfig)
+    lap: LAPConfig = field(default_factory=LAPConfig)
+    ere: EREConfig = field(default_factory=EREConfig)
+    cer: CERConfig = field(default_factory=CERConfig)
+
+    @property
+    def critic_loss(self) -> Literal["mse", "huber", "pal"]:
+        """LAP trains its critics with a Huber loss and PAL with its own; every other replay
+        with (importance-weighted) squared TD error."""
+        erm_lap = self.replay == "erm" and self.erm.within_buffer == "lap"
+        return "huber" if erm_lap else {"lap": "huber", "pal": "pal"}.get(  # type: ignore[return-value]
+            self.replay, "mse")
+
+    @property
+    def updates_per_episode(self) -> bool:
+        """ERE's paper mode: the updates of an episode all run when it ends."""
+        return self.replay == "ere" and self.ere.mode == "episodic"
+
+    @property
+    def groups_read(self) -> frozenset[str]:
+        """The settings groups (td3, sac, erm, ...) this run's numbers depend on. The others are
+        recorded in config.json but compared nowhere, so a run made before one of their defaults
+        changed still counts as the same run (a sweep's skip, a resume's check)."""
+        if self.algo == RANDOM:
+            return frozenset()
+        g = {self.algo} & {"td3", "sac"}
+        if self.replay == "erm" or self.explore == "an2n":
+            g.add("erm")  # AN2N's key schedule (prt_start, prt_end) lives in erm
+        if self.explore == "an2n":
+            g.add("an2n")
+        within = self.erm.within_buffer if self.replay == "erm" else None
+        if self.replay == "per" or within == "per" or (self.replay == "cer" and self.cer.base == "per"):
+            g.add("per")
+        if self.replay in ("lap", "pal") or within == "lap":
+            g.add("lap")
+        g |= {self.replay} & {"ere", "cer"}
+        return frozenset(g)
+
+    @property
+    def variant(self) -> str:
+        """Short name of the replay/exploration choice, used in folder names and reports."""
+        if self.algo == RANDOM:
+            return RANDOM
+        if self.variant_name is not None:
+            return self.variant_name
+        for name, pair in VARIANTS.items():
+            if pair == (self.replay, self.explore):
+                return name
+        return f"{self.replay}+{self.explore}"
+
+    @property
+    def name(self) -> str:
+        """<algo>-<variant>-<env>-s<seed> (just random-<env>-s<seed> for the random policy)."""
+        env = self.env.replace(":", "_").replace("/", "_")
+        head = RANDOM if self.algo == RANDOM else f"{self.algo}-{self.variant}"
+        return f"{head}-{env}-s{self.seed}"
+
+    def run_dir(self) -> Path:
+        return Path(self.out) if self.out is not None else Path("runs") / self.name
+
+
+def to_dict(cfg: RunConfig) -> dict[str, Any]:
+    d = dataclasses.asdict(cfg)
+    d["out"] = None if cfg.out is None else str(cfg.out)
+    d["hidden_sizes"] = list(cfg.hidden_sizes)
+    d["record_states"] = list(cfg.record_states)
+    return d
+
+
+def from_dict(d: dict[str, Any]) -> RunConfig:
+    """Inverse of `to_dict` (config.json -> RunConfig); unknown keys are an error."""
+    d = dict(d)
+    hints = get_type_hints(RunConfig)  # read off the fields, so a new group needs no entry here
+    kw: dict[str, Any] = {k: t(**d.pop(k, {})) for k, t in hints.items() if is_dataclass(t)}
+    if d.get("out") is not None:
+        d["out"] = Path(d["out"])
+    for k in d:
+        if get_origin(hints.get(k)) is tuple:
+            d[k] = tuple(d[k])
+    return RunConfig(**d, **kw)

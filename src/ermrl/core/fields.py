@@ -1,0 +1,45 @@
+"""The constraint vocabulary of settings: each dataclass field carries its own `Check`
+(`checked(default, Check)`), written beside the field; checks.py applies them. Stdlib only."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Check:
+    """What one field's value must satisfy; None (an unset option) always does."""
+
+    ok: Callable[[Any], bool]
+    needs: str
+    """The refusal's words after the flag: '--gamma must be in [0, 1], got 1.5'."""
+
+
+def checked(default: Any, check: Check) -> Any:
+    return field(default=default, metadata={"check": check})
+
+
+def at_least(lo: float) -> Check:
+    return Check(lambda v: v >= lo, f"must be >= {lo}")
+
+
+def above(lo: float) -> Check:
+    return Check(lambda v: v > lo, f"must be > {lo}")
+
+
+def within(lo: float, hi: float, left: str = "[", right: str = "]") -> Check:
+    """lo..hi, each end closed ('[', ']') or open ('(', ')'); NaN is never within."""
+    def ok(v: float) -> bool:
+        return (v >= lo if left == "[" else v > lo) and (v <= hi if right == "]" else v < hi)
+
+    return Check(ok, f"must be in {left}{lo}, {hi}{right}")
+
+
+POSITIVE = Check(lambda v: v > 0, "must be a positive integer")
+POSITIVE_NUMBER = Check(lambda v: v > 0 and math.isfinite(v), "must be a positive number")
+AT_LEAST_0, UNIT = at_least(0), within(0, 1)
+WIDTHS = Check(lambda v: len(v) > 0 and all(h > 0 for h in v), "needs one or more positive widths")
+STEPS = Check(lambda v: all(s >= 0 for s in v), "needs steps >= 0")

@@ -1,0 +1,257 @@
+"""The run-folder format: what a run writes and what `report` reads. No JAX here.
+
+    config.json   the resolved RunConfig, package versions and provenance (the code's hash, the
+                  git commit in a checkout, the CPU), plus one entry per resume
+    eval.csv      step, mean_return, std_return, mean_length, return_0..return_{K-1}
+    train.csv     step, episodes, steps_per_sec, losses and diagnostics, every log_every steps
+    policy.safetensors   the final actor (see policy.py)
+    states/step_<t>.npz  evaluation states and Q values (only with --record-states)
+    DONE          written last
+    LOCK          who writes the run now, while it does (locks.py)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import io
+import json
+import shutil
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ermrl.core.atomic import write_bytes_atomic
+from ermrl.core.config import SETTINGS_GROUPS, from_dict, to_dict
+from ermrl.core.errors import RunDirError
+from ermrl.core.locks import LOCK as LOCK  # a run folder's LOCK is part of its format: callers
+from ermrl.core.locks import RunLock as RunLock  # name results.LOCK, results.RunLock, results.holder
+from ermrl.core.locks import holder as holder
+from ermrl.core.provenance import provenance
+
+CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
+CHECKPOINT = "checkpoint.safetensors"  # written by checkpoint.py (JAX); named here for sweeps
+MANIFEST = "sweep.json"  # a sweep's expected runs, read by the report
+# Fields that say where or how a run is shown, not what it computes: a resume or a rerun sweep
+# may change them.
+PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every",
+                "keep_checkpoint", "cpu")
+
+
+def comparable(config: dict[str, Any]) -> dict[str, Any]:
+    """The fields that decide a run's numbers. A config written before a settings group existed
+    gets that group's defaults, which is what it ran with; the groups the run does not read
+    (RunConfig.groups_read: SAC's for a TD3 run, AN2N's for plain replay) are left out."""
+    with contextlib.suppress(TypeError, ValueError):  # else compared as written
+        cfg = from_dict(config)
+        config = {k: v for k, v in to_dict(cfg).items()
+                  if k not in SETTINGS_GROUPS or k in cfg.groups_read}
+    return {k: v for k, v in config.items() if k not in PRESENTATION}
+PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
+
+
+def versions() -> dict[str, str]:
+    out = {}
+    for name in PACKAGES:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
+def check_run_dir(path: Path, overwrite: bool) -> None:
+    """Refuse a folder that already holds a run (unless overwrite) or holds anything else."""
+    if not path.exists():
+        return
+    if not path.is_dir():
+        raise RunDirError(f"--out '{path}' is a file; give a folder for the run")
+    if (path / CONFIG).exists():
+        if not overwrite:
+            raise RunDirError(f"'{path}' already holds a run; pass --overwrite to replace it or "
+                              "choose another --out")
+    elif any(p.name != LOCK for p in path.iterdir()):
+        raise RunDirError(f"--out '{path}' is not empty and holds no ermrl run; choose an empty "
+                          "or new folder")
+
+
+def create_run_dir(path: Path, overwrite: bool) -> RunLock:
+    """Check, lock, then (with overwrite) empty the folder: a run in progress is never deleted."""
+    check_run_dir(path, overwrite)
+    path.mkdir(parents=True, exist_ok=True)
+    lock = RunLock(path).acquire()
+    if overwrite:
+        for child in path.iterdir():
+            if child.name != LOCK:
+                shutil.rmtree(child) if child.is_dir() else child.unlink()
+    return lock
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def write_config(run_dir: Path, config: dict[str, Any], name: str, variant: str, obs_dim: int,
+                 act_dim: int) -> None:
+    info = {"config": config, "name": name, "variant": variant, "versions": versions(),
+            "env": {"obs_dim": obs_dim, "act_dim": act_dim}, "provenance": provenance()}
+    write_json_atomic(run_dir / CONFIG, info)
+
+
+def record_resume(run_dir: Path, step: int) -> None:
+    """A resume adds the code that continued the run, so that a run begun by one code version
+    and finished by another says so."""
+    info = read_config(run_dir)
+    info.setdefault("resumes", []).append({"step": step, **provenance()})
+    write_json_atomic(run_dir / CONFIG, info)
+
+
+def eval_columns(episodes: int) -> list[str]:
+    return ["step", "mean_return", "std_return", "mean_length",
+            *(f"return_{i}" for i in range(episodes))]
+
+
+def eval_row(step: int, returns: Any, lengths: list[int]) -> dict[str, Any]:
+    row = {"step": step, "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+           "mean_length": float(sum(lengths) / len(lengths))}
+    row.update({f"return_{i}": float(r) for i, r in enumerate(returns)})
+    return row
+
+
+def mark_done(run_dir: Path) -> None:
+    write_bytes_atomic(run_dir / DONE, b"done\n")
+
+
+def is_done(run_dir: Path) -> bool:
+    return (run_dir / DONE).is_file()
+
+
+class CsvLog:
+    """Append-only CSV with a fixed header; each row is flushed so a crash loses at most one. A
+    value for a column the header lacks is an error, never dropped.
+
+    `truncate_to` (a resume) first cuts the file back to the byte offset a checkpoint recorded,
+    so rows written after that checkpoint are written again, never twice."""
+
+    def __init__(self, path: Path, columns: list[str], truncate_to: int | None = None) -> None:
+        self.columns = columns
+        if truncate_to is not None:
+            with path.open("r+b") as f:
+                f.truncate(truncate_to)
+        self.file = path.open("a", newline="")
+        self.writer = csv.DictWriter(self.file, columns)
+        if self.file.tell() == 0:
+            self.writer.writeheader()
+
+    def row(self, values: dict[str, Any]) -> None:
+        if unknown := sorted(set(values) - set(self.columns)):
+            raise ValueError(f"{self.file.name} has no column for {', '.join(unknown)}: a "
+                             "component returned a value it did not declare in train_columns")
+        self.writer.writerow({k: _fmt(v) for k, v in values.items()})
+        self.file.flush()
+
+    def tell(self) -> int:
+        return self.file.tell()
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __enter__(self) -> CsvLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _fmt(v: Any) -> Any:
+    return repr(float(v)) if isinstance(v, float) else v
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def read_json(path: Path) -> Any:
+    try:
+        return json.loads(Path(path).read_text())
+    except json.JSONDecodeError as e:
+        raise RunDirError(f"'{path}' is corrupt ({e}); delete it or restore it") from None
+
+
+def last_step(run_dir: Path) -> int:
+    """The step of the last train.csv row (0 if none): how far a running run has got."""
+    path = Path(run_dir) / TRAIN
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, path.stat().st_size - 4096))
+            lines = f.read().decode(errors="replace").strip().splitlines()
+        return int(lines[-1].split(",", 1)[0]) if len(lines) > 1 else 0
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+def damage(run_dir: Path) -> str | None:
+    """Why a run folder cannot be trusted (None if it can): an unreadable config.json, a garbled
+    eval.csv row, DONE without evaluations. A partial last row of an unfinished run is not
+    damage: a kill can leave one, and a resume cuts it."""
+    d = Path(run_dir)
+    try:
+        info = json.loads((d / CONFIG).read_text())
+        if not isinstance(info, dict) or not isinstance(info.get("config"), dict) \
+                or "algo" not in info["config"] or "env" not in info["config"]:
+            return f"{CONFIG} holds no run config"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        return f"{CONFIG} cannot be read ({type(e).__name__}: {str(e)[:60]})"
+    done, path = is_done(d), d / EVAL
+    if not path.is_file():
+        return f"DONE but no {EVAL}" if done else None
+    return _eval_damage(path, done)
+
+
+def _eval_damage(path: Path, done: bool) -> str | None:
+    try:
+        with path.open(newline="") as f:
+            rows = list(csv.reader(f))
+    except (OSError, UnicodeDecodeError, csv.Error) as e:
+        return f"{EVAL} cannot be read ({type(e).__name__})"
+    if not rows or rows[0][:2] != ["step", "mean_return"]:
+        return f"{EVAL} has no header" if rows or done else None
+    for i, row in enumerate(rows[1:], start=2):
+        last = i == len(rows)
+        try:
+            if len(row) != len(rows[0]):
+                raise ValueError
+            int(row[0]), float(row[1])
+        except ValueError:
+            if last and not done:
+                break
+            return f"{EVAL} line {i} is garbled"
+    if done and len(rows) < 2:
+        return f"DONE but {EVAL} has no evaluations"
+    return None
+
+
+def read_config(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / CONFIG
+    if not path.is_file():
+        raise RunDirError(f"'{run_dir}' is not an ermrl run folder (no {CONFIG})")
+    try:
+        info = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise RunDirError(f"'{path}' is corrupt ({e}); the run cannot be read") from None
+    if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
+        raise RunDirError(f"'{path}' holds no run config; the run cannot be read")
+    return info
+
+
+def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
+                  episodes: list) -> None:
+    """states/step_<t>.npz: the evaluation states, Q(s, pi(s)) and each state's episode index."""
+    ep_index = np.concatenate([np.full(len(ep.rewards), i) for i, ep in enumerate(episodes)])
+    buf = io.BytesIO()
+    np.savez(buf, step=np.int64(t), states=states, q=q.astype(np.float32), episode=ep_index)
+    (run_dir / STATES).mkdir(exist_ok=True)
+    write_bytes_atomic(run_dir / STATES / f"step_{t}.npz", buf.getvalue())

@@ -1,0 +1,1 @@
+"""Reports: tables, statistics, verdicts and figures from run folders (never JAX)."""

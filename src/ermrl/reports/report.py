@@ -1,0 +1,255 @@
+"""`ermrl report RUNS_DIR`: Table 1, rliable aggregates, the paper's figures and one report.html.
+
+Reads run folders only (config.json, eval.csv, DONE, states/) and the sweep's manifest; never
+imports JAX, so it starts fast on a laptop that holds nothing but the results.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import tyro
+
+from ermrl.core import results
+from ermrl.core.config import LEARNERS, RANDOM, VARIANTS
+from ermrl.core.errors import RunDirError
+from ermrl.core.provenance import code_id
+
+ALGO_ORDER = (RANDOM, *LEARNERS)
+DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
+UNKNOWN = "unknown"  # the code of a run made before config.json recorded its hash
+
+
+@dataclass(frozen=True)
+class ReportArgs:
+    """Tables (Markdown, CSV, LaTeX), confidence intervals, learning curves and report.html from
+    a folder of run folders (a sweep's --out)."""
+
+    runs_dir: tyro.conf.Positional[Path]
+    """Folder that holds the run folders (searched recursively)."""
+    out: Path | None = None
+    """Where the report goes; default RUNS_DIR/report."""
+    paper: bool = True
+    """Show the paper's own Table 1 (v2 envs) beside ours."""
+    reps: int = 2000
+    """Bootstrap replications of the confidence intervals."""
+    seed: int = 0
+    """Seed of the bootstrap, so a report is reproducible."""
+    against: str | None = None
+    """Also compare every row with this variant of its algorithm (e.g. 'erm'): P(row > it) and
+    the pairs 'row > it' added to the verdicts' family."""
+    analysis: Path | None = None
+    """The declared analysis to judge by (an analysis.json, or a grid file's [analysis] table);
+    default: RUNS_DIR/analysis.json, which the sweep wrote, else the defaults (labelled not
+    declared in advance)."""
+    videos: bool = False
+    """Film the best seed's final policy of every row on every env into the report (needs the
+    'video' extra for MP4; a filmstrip PNG without it)."""
+    video_seconds: float = 5.0
+    """Length of each clip with --videos."""
+    seeds: tuple[int, ...] = ()
+    """Only these seeds (e.g. a declared secondary analysis on the new seeds); default all."""
+
+
+def label(algo: str, variant: str) -> str:
+    if algo == RANDOM:
+        return "Random"
+    return algo.upper() + ("" if variant == "base" else f"+{variant.upper()}")
+
+
+# -- loading -----------------------------------------------------------------------------------
+def find_runs(root: Path) -> list[Path]:
+    return sorted(p.parent for p in root.rglob(results.CONFIG)
+                  if not any(part.startswith("_") for part in p.relative_to(root).parts[:-1]))
+
+
+def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(runs, evals): one row per run (status done/unfinished/missing) and one per evaluation."""
+    root = Path(root)
+    if not root.is_dir():
+        raise RunDirError(f"'{root}' is not a folder of runs")
+    runs, evals = [], []
+    for d in find_runs(root):
+        if (why := results.damage(d)) is not None:
+            runs.append(dict(name=d.name, algo="?", variant="?", env="?", seed=-1, total_steps=0,
+                             status=DAMAGED, last_step=0, path=str(d), reason=why))
+            continue
+        info = results.read_config(d)
+        c = info["config"]
+        name = info.get("name") or d.name
+        variant = info.get("variant") or (RANDOM if c["algo"] == RANDOM else "base")
+        ev = _read_eval(d / results.EVAL)
+        last = int(ev["step"].iloc[-1]) if len(ev) else 0
+        status = DONE if results.is_done(d) else UNFINISHED
+        codes = [code_id(info), *(code_id({"provenance": r}) for r in info.get("resumes", []))]
+        runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"],
+                         seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
+                         last_step=last, path=str(d), reason="",
+                         code=",".join(dict.fromkeys(x or UNKNOWN for x in codes))))
+        if len(ev):
+            evals.append(ev[["step", "mean_return"]].assign(name=name))
+    seen = {r["name"] for r in runs}
+    if (root / results.MANIFEST).is_file():
+        for name, m in results.read_json(root / results.MANIFEST)["runs"].items():
+            if name not in seen:
+                runs.append(dict(name=name, **m, status=MISSING, last_step=0, path="", reason=""))
+    if not runs:
+        raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
+                          "'ermrl sweep' or 'ermrl train' first")
+    df = pd.DataFrame(runs)
+    same = ["algo", "variant", "env", "seed"]
+    twice = df[(df.status != DAMAGED) & df.duplicated(same, keep=False)]
+    if len(twice):  # name two copies of one run, not the first copies of two runs
+        a, b = twice.sort_values(same, kind="stable").path.iloc[:2]
+        raise RunDirError(f"'{root}' holds the same run twice ('{a}' and '{b}'); report one "
+                          "folder of runs at a time, or move one of them away")
+    df["label"] = [label(a, v) for a, v in zip(df.algo, df.variant)]
+    variants = list(VARIANTS)  # base, the paper's method, then the baselines
+    df["order"] = [(ALGO_ORDER.index(a) if a in ALGO_ORDER else 9,
+                    variants.index(v) if v in variants else len(variants), v)
+                   for a, v in zip(df.algo, df.variant)]
+    ev = (pd.concat(evals) if evals else pd.DataFrame(columns=["step", "mean_return", "name"]))
+    return df.sort_values(["order", "env", "seed"]).reset_index(drop=True), ev
+
+
+def _read_eval(path: Path) -> pd.DataFrame:
+    """An eval.csv without the partial last row a killed, unfinished run may have left."""
+    if not path.is_file():
+        return pd.DataFrame()
+    ev = pd.read_csv(path, on_bad_lines="skip")
+    ev = ev[pd.to_numeric(ev["step"], errors="coerce").notna()]
+    return ev.astype({"step": int, "mean_return": float})
+
+
+def scores(runs: pd.DataFrame, evals: pd.DataFrame) -> pd.DataFrame:
+    """Per finished run: the final evaluation return and the mean over all its evaluations."""
+    done = runs[runs.status == DONE]
+    g = evals[evals.name.isin(done.name)].sort_values("step").groupby("name")["mean_return"]
+    s = pd.DataFrame({"final": g.last(), "mean_all": g.mean()})
+    return done.merge(s, left_on="name", right_index=True)
+
+
+# -- Table 1 -----------------------------------------------------------------------------------
+def _num(x: float, like: float | None = None) -> str:
+    """Whole numbers for returns of 100 and more, one decimal below; a std takes its mean's."""
+    if not math.isfinite(x):
+        return "–"
+    ref = x if like is None or not math.isfinite(like) else like
+    return f"{x:.0f}" if abs(ref) >= 100 else f"{x:.1f}"
+
+
+def table1(runs: pd.DataFrame, sc: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """Long form: row label, env, mean, std (over seeds, ddof=1), n done, n expected, best."""
+    rows = []
+    for (lab, env), grp in runs.groupby(["label", "env"], sort=False):
+        vals = sc[(sc.label == lab) & (sc.env == env)][metric].to_numpy(float)
+        rows.append(dict(row=lab, env=env, mean=vals.mean() if len(vals) else np.nan,
+                         std=vals.std(ddof=1) if len(vals) > 1 else np.nan, n_done=len(vals),
+                         n_expected=len(grp), order=grp.order.iloc[0]))
+    t = pd.DataFrame(rows)
+    best = t["mean"].where(t.row != "Random").groupby(t.env).transform("max")
+    t["best"] = (t.row != "Random") & np.isclose(t["mean"], best) & t["mean"].notna()
+    return t.sort_values(["order", "env"]).drop(columns="order").reset_index(drop=True)
+
+
+def cell(r: pd.Series, bold: tuple[str, str]) -> str:
+    if r.n_done == 0:
+        return "not run" if r.n_expected else "–"
+    text = _num(r["mean"]) + ("" if math.isnan(r["std"]) else f" ± {_num(r['std'], r['mean'])}")
+    if r.best:
+        text = f"{bold[0]}{text}{bold[1]}"
+    return text + ("" if r.n_done == r.n_expected else f" ({r.n_done}/{r.n_expected})")
+
+
+def wide(t: pd.DataFrame, bold: tuple[str, str]) -> pd.DataFrame:
+    t = t.assign(text=[cell(r, bold) for _, r in t.iterrows()])
+    w = t.pivot(index="row", columns="env", values="text").fillna("–")
+    return w.loc[list(dict.fromkeys(t.row))]
+
+
+def by_seed(sc: pd.DataFrame, metric: str) -> pd.DataFrame:
+    """Each finished run's score, a row per (env, Table 1 row) and a column per seed. Runs of
+    one seed start from the same networks and env seeds; their noise and batches differ."""
+    if sc.empty:
+        return pd.DataFrame()
+    t = sc.assign(text=[_num(x) for x in sc[metric]], key=[f"{e} / {lab}" for e, lab
+                                                         in zip(sc.env, sc.label)])
+    w = t.pivot(index="key", columns="seed", values="text").fillna("")
+    w.columns = [f"seed {c}" for c in w.columns]
+    return w.loc[list(dict.fromkeys(t.sort_values(["env", "order"]).key))]
+
+
+def markdown(w: pd.DataFrame) -> str:
+    cols = ["", *w.columns]
+    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    lines += ["| " + " | ".join([idx, *row]) + " |" for idx, row in zip(w.index, w.values)]
+    return "\n".join(lines)
+
+
+def latex(w: pd.DataFrame, caption: str) -> str:
+    esc = lambda s: str(s).replace("±", r"$\pm$").replace("_", r"\_")  # noqa: E731
+    lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}",
+             r"\begin{tabular}{l" + "r" * len(w.columns) + "}", r"\toprule",
+             " & ".join(["", *map(esc, w.columns)]) + r" \\", r"\midrule"]
+    lines += [" & ".join([esc(i), *map(esc, row)]) + r" \\" for i, row in zip(w.index, w.values)]
+    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
+    return "\n".join(lines) + "\n"
+
+
+def paper_table() -> pd.DataFrame:
+    """The paper's Table 1 (v2 envs), shipped as data: row, env, mean, std."""
+    text = resources.files("ermrl.data").joinpath("paper_table1.csv").read_text()
+    from io import StringIO
+
+    return pd.read_csv(StringIO(text), comment="#")
+
+
+def beside_paper(t: pd.DataFrame) -> pd.DataFrame | None:
+    """Our final-return cells next to the paper's, matched on the env's name without version."""
+    p = paper_table()
+    p["base"] = p.env.str.replace(r"-v\d+$", "", regex=True)
+    ours = t.assign(base=t.env.str.replace(r"-v\d+$", "", regex=True))
+    m = ours.merge(p, on=["row", "base"], how="inner", suffixes=("", "_paper"))
+    if m.empty:
+        return None
+    m["ours"] = [cell(r, ("", "")) for _, r in m.iterrows()]
+    m["paper"] = [f"{r.mean_paper:.0f} ± {r.std_paper:.0f}" for _, r in m.iterrows()]
+    out = m.pivot(index="row", columns="base", values=["ours", "paper"]).swaplevel(axis=1)
+    out = out.sort_index(axis=1, level=0)
+    out.columns = [f"{env} {who}" for env, who in out.columns]
+    return out.loc[[r for r in dict.fromkeys(m.row)]].fillna("–")
+
+
+KEY_COLUMNS = ("key_fraction_generated", "key_fraction_batch")
+
+
+def key_fractions(runs: pd.DataFrame) -> pd.DataFrame:
+    """Per row and env, over the finished runs that log them: the share of steps flagged key and
+    the share of key transitions in the minibatches, each run's mean over its train.csv rows
+    after warm-up, then mean ± std over seeds."""
+    rows = []
+    for r in runs[runs.status == DONE].itertuples():
+        path = Path(r.path) / results.TRAIN
+        if not path.is_file():
+            continue
+        t = pd.read_csv(path)
+        if not set(KEY_COLUMNS) & set(t.columns):
+            continue
+        warmup = results.read_config(Path(r.path))["config"].get("warmup_steps", 0)
+        learning = t[t.step > warmup]
+        rows.append(dict(row=r.label, env=r.env, order=r.order, **{
+            c: float(learning[c].mean()) if c in t else np.nan for c in KEY_COLUMNS}))
+    if not rows:
+        return pd.DataFrame()
+    k = pd.DataFrame(rows)
+    g = k.groupby(["row", "env"], sort=False)
+    out = g[list(KEY_COLUMNS)].agg(["mean", "std"])
+    out.columns = [f"{c}_{s}" for c, s in out.columns]
+    out["runs"] = g.size()
+    out["order"] = g.order.first()
+    return out.reset_index().sort_values(["order", "env"]).drop(columns="order")

@@ -1,0 +1,289 @@
+"""Writes a report folder: tables as Markdown/CSV/LaTeX, figures as PNG/SVG, report.md and one
+self-contained report.html (figures embedded, so the file can be mailed or attached alone).
+`make_report` is `ermrl report`. The computing lives in report.py, which imports nothing of this
+module: one import, one way."""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from ermrl.core import results
+from ermrl.core.atomic import write_bytes_atomic
+from ermrl.core.config import RANDOM
+from ermrl.core.errors import ConfigError, RunDirError
+from ermrl.reports import plots, report, verdicts
+from ermrl.reports import stats as stats_
+from ermrl.studies import analysis as analysis_
+from ermrl.studies.analysis import Analysis
+
+METRICS = {"final": "final evaluation return", "mean_all": "mean over all evaluations"}
+CSS = """body{font-family:system-ui,sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;
+color:#222}table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;
+padding:4px 10px;text-align:right}th:first-child,td:first-child{text-align:left}
+img{max-width:100%;border:1px solid #eee}figure{margin:1.5em 0}figcaption{color:#555}
+.note{color:#555;font-size:.9em}"""
+
+
+def _html_table(w: pd.DataFrame) -> str:
+    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in ["", *w.columns])
+    body = "".join("<tr><td>" + html.escape(str(i)) + "</td>"
+                   + "".join(f"<td>{v}</td>" for v in row) + "</tr>"
+                   for i, row in zip(w.index, w.values))
+    return f"<table><tr>{head}</tr>{body}</table>"
+
+
+def _write(path: Path, text: str) -> None:
+    write_bytes_atomic(path, text.encode())
+
+
+def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list[dict[str, Any]]:
+    """Table 1 twice (final, mean over all evaluations) and, optionally, beside the paper's."""
+    shown = []
+    for metric, what in METRICS.items():
+        t = report.table1(runs, sc, metric)
+        t.to_csv(out / f"table1_{metric}.csv", index=False)
+        md = report.wide(t, ("**", "**"))
+        caption = f"Table 1 ({what}): mean ± std over seeds; best per column in bold"
+        _write(out / f"table1_{metric}.md", report.markdown(md) + "\n")
+        _write(out / f"table1_{metric}.tex", report.latex(report.wide(t, (r"\textbf{", "}")),
+                                                          caption))
+        shown.append(dict(title=caption, md=report.markdown(md),
+                          html=_html_table(report.wide(t, ("<b>", "</b>")))))
+        if metric == "final" and not (seeds := report.by_seed(sc, metric)).empty:
+            _write(out / "final_by_seed.md", report.markdown(seeds) + "\n")
+            shown.append(dict(title="Final evaluation of each run, by seed", md=report.markdown(
+                seeds), html=_html_table(seeds)))
+        if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
+            bp.to_csv(out / "table1_vs_paper.csv")
+            title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
+                     "say which statistic it reports)")
+            shown.append(dict(title=title, md=report.markdown(bp), html=_html_table(bp)))
+    return shown
+
+
+Sections = list[dict[str, Any]]
+
+
+def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, out: Path,
+                     plan: Analysis, against: str | None, seed: int) -> Sections:
+    """The declared analysis's verdicts, one table per env (verdicts.py): the only place the
+    report says that one row is ahead of another."""
+    learners = sc[sc.algo != RANDOM]
+    extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
+    planned = runs[runs.status != report.DAMAGED].groupby(["algo", "env", "variant"]).size()
+    fam = verdicts.family(sc, evals, plan, extra, seed, planned.to_dict())
+    notes = " ".join(fam.notes)
+    if not fam.rows.empty:
+        fam.rows.to_csv(out / "verdicts.csv", index=False)
+    shown = []
+    for env, t in verdicts.shown(fam, report.label).items():
+        stem = "verdicts_" + env.lower().replace(":", "_").replace("/", "_")
+        _write(out / f"{stem}.md", report.markdown(t) + "\n")
+        title = f"Verdicts on {env}: the declared comparisons ({plan.metric})"
+        _write(out / f"{stem}.tex", report.latex(t, title))
+        shown.append(dict(title=title, md=report.markdown(t), html=_html_table(t)))
+    head = dict(title="The declared analysis", md=notes,
+                html=f"<p>{html.escape(notes)}</p>")
+    return [head, *shown]
+
+
+def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
+          against: str | None = None) -> tuple[Sections, pd.DataFrame]:
+    if sc[sc.algo != RANDOM].empty:
+        return [], pd.DataFrame()
+    agg, poi = stats_.aggregates(sc, reps, seed, against)
+    agg.to_csv(out / "iqm.csv", index=False)
+    poi.to_csv(out / "probability_of_improvement.csv", index=False)
+    fmt = lambda x: f"{x:.3f}"  # noqa: E731
+    a = pd.DataFrame({"IQM": agg.iqm.map(fmt), "95% CI": [f"[{lo:.3f}, {hi:.3f}]" for lo, hi in
+                                                          zip(agg.ci_low, agg.ci_high)],
+                      "runs x tasks": [f"{r} x {t}" for r, t in zip(agg.runs, agg.tasks)]},
+                     ).set_index(agg.row) if len(agg) else pd.DataFrame()
+    zero = ("random policy" if (sc.algo == RANDOM).any()
+            else "lowest row's mean, as there are no random-policy runs")
+    shown = [dict(title=f"IQM of the normalised final return (0 = {zero}, 1 = best row's "
+                        f"mean per env), 95% stratified-bootstrap CIs, {reps} replications "
+                        "(descriptive)",
+                  md=report.markdown(a) if len(a) else "(no finished runs)",
+                  html=_html_table(a) if len(a) else "<p>(no finished runs)</p>")]
+    if len(poi):
+        p = pd.DataFrame({"P(X > Y)": poi.p.map(fmt), "95% CI": [
+            f"[{lo:.3f}, {hi:.3f}]" for lo, hi in zip(poi.ci_low, poi.ci_high)]}
+        ).set_index(poi.comparison)
+        shown.append(dict(title="Probability of improvement (rliable; averaged over tasks; "
+                                "descriptive: no test, no correction, see the verdicts)",
+                          md=report.markdown(p), html=_html_table(p)))
+    return shown, agg
+
+
+def key_table(runs: pd.DataFrame, out: Path) -> Sections:
+    k = report.key_fractions(runs)
+    if k.empty:
+        return []
+    k.to_csv(out / "key_fractions.csv", index=False)
+    ms = lambda m, s: f"{m:.3f}" + ("" if pd.isna(s) else f" ± {s:.3f}")  # noqa: E731
+    w = pd.DataFrame({
+        "env": k.env, "flagged key (share of steps)": [
+            ms(m, s) for m, s in zip(k.key_fraction_generated_mean, k.key_fraction_generated_std)],
+        "key rows in batches": [
+            ms(m, s) for m, s in zip(k.key_fraction_batch_mean, k.key_fraction_batch_std)],
+        "runs": k.runs.astype(str)}).set_index(k.row)
+    w = w.fillna("–").replace("nan", "–")
+    title = ("Key transitions: share of steps AN2N flagged key and share of key-buffer rows in the "
+             "minibatches (each run's mean after warm-up; mean ± std over seeds)")
+    return [dict(title=title, md=report.markdown(w), html=_html_table(w))]
+
+
+def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
+    """Per env and row, the best seed's final policy filmed: an MP4 clip, or a filmstrip PNG
+    where ffmpeg is missing; a row that cannot be filmed gets a note instead."""
+    from ermrl.core.errors import ErmrlError
+    from ermrl.training import video
+    from ermrl.training.policy import NumpyPolicy
+
+    try:
+        video.check_target(out / "probe.mp4")
+        ext = "mp4"
+    except ErmrlError:
+        ext = "png"
+    md, body = [], []
+    learners = sc[sc.algo != RANDOM]
+    for (lab, env), g in learners.groupby(["label", "env"], sort=False):
+        best = g.loc[g["final"].idxmax()]
+        stem = f"video_{lab}_{env}".lower().replace("+", "_").replace(":", "_").replace("/", "_")
+        what = f"{lab} on {env}: {best['name']} (final return {best['final']:.1f})"
+        try:
+            config = results.read_config(Path(best.path))["config"]
+            images, fps = video.frames(env, NumpyPolicy.load(Path(best.path)), 1, seconds, 1000,
+                                       config.get("max_episode_steps"), size=320)
+            if ext == "mp4":
+                video.write(out / f"{stem}.mp4", images, fps)
+            else:
+                video.filmstrip(out / f"{stem}.png", images)
+        except ErmrlError as e:
+            md.append(f"- {what}: not filmed ({e})")
+            body.append(f"<p class=note>{html.escape(what)}: not filmed ({html.escape(str(e))})</p>")
+            continue
+        data = base64.b64encode((out / f"{stem}.{ext}").read_bytes()).decode()
+        tag = (f'<video controls loop muted src="data:video/mp4;base64,{data}"></video>'
+               if ext == "mp4" else f'<img alt="{stem}.png" src="data:image/png;base64,{data}">')
+        md.append(f"- [{what}]({stem}.{ext})")
+        body.append(f"<figure>{tag}<figcaption>{html.escape(what)}</figcaption></figure>")
+    title = ("The best seed's final policy of each row, filmed" +
+             ("" if ext == "mp4" else " (filmstrips: no ffmpeg here; pip install 'ermrl[video]')"))
+    return [dict(title=title, md="\n".join(md), html="".join(body))]
+
+
+def code_versions(runs: pd.DataFrame) -> str:
+    """How many code versions made the runs (config.json's provenance, resumes included)."""
+    made = runs[runs.status.isin([report.DONE, report.UNFINISHED])]
+    codes: dict[str, int] = {}
+    for c in made.get("code", pd.Series(dtype=str)).dropna():
+        for x in str(c).split(","):
+            codes[x] = codes.get(x, 0) + 1
+    known = {k: n for k, n in codes.items() if k != report.UNKNOWN}
+    unknown = codes.get(report.UNKNOWN, 0)
+    if not known:
+        return (f"Code: unknown for all {unknown} runs (made before config.json recorded the code "
+                "that made a run)." if unknown else "")
+    text = (f"Code: {len(known)} version{'s' if len(known) != 1 else ''} made these runs ("
+            + ", ".join(f"source {k[:12]}: {n} runs" for k, n in sorted(known.items())) + ")")
+    if unknown:
+        text += f"; {unknown} runs from before config.json recorded it: code unknown"
+    if len(known) + bool(unknown) > 1:
+        text += ". More than one code version made these runs"
+    return text + "."
+
+
+def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
+    runs.drop(columns=["order"]).to_csv(out / "runs.csv", index=False)
+    not_done = runs[runs.status != report.DONE]
+    counts = runs.status.value_counts().to_dict()
+    title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
+                                 (report.DONE, report.UNFINISHED, report.MISSING, report.DAMAGED))
+    code = code_versions(runs)
+    if not_done.empty:
+        return dict(title=title, md=f"Every run is finished. {code}",
+                    html=f"<p>Every run is finished. {html.escape(code)}</p>")
+    w = pd.DataFrame({"status": not_done.status, "progress": [
+        f"{r.last_step}/{r.total_steps}" if r.status == report.UNFINISHED else r.reason or "–"
+        for r in not_done.itertuples()]}).set_index(not_done.name)
+    return dict(title=title + " (not finished runs are listed, and left out of the tables)",
+                md=code + "\n\n" + report.markdown(w), html=f"<p>{html.escape(code)}</p>"
+                + _html_table(w))
+
+
+def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
+    out: Path = args.out
+    status = status_table(runs, out)
+    runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
+    sc = report.scores(runs, evals)
+    sections = [status, *tables(runs, sc, out, args.paper)]
+    if not sc[sc.algo != RANDOM].empty:
+        sections += verdict_sections(runs, sc, evals, out, plan, args.against, args.seed)
+    stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
+    sections += stat_sections + key_table(runs, out)
+    if getattr(args, "videos", False):
+        sections += clips(sc, out, args.video_seconds)
+    figs = (plots.curves(runs, evals, out) + plots.intervals(agg, out)
+            + plots.state_drift(runs, out) + plots.sampler_histogram(out))
+    stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
+    src = html.escape(str(args.runs_dir))
+    md = [f"# ermrl report: {args.runs_dir}", f"_{stamp}_", ""]
+    body = [f"<h1>ermrl report</h1><p class=note>{src}, {stamp}. Tables: final = the last "
+            "evaluation; mean over all = the mean of every evaluation of a run; n/m = n of m "
+            "seeds finished.</p>"]
+    for s in sections:
+        md += [f"## {s['title']}", "", s["md"], ""]
+        body.append(f"<h2>{html.escape(s['title'])}</h2>{s['html']}")
+    body.append("<h2>Figures</h2>")
+    for stem, caption in figs:
+        md += [f"![{caption}]({stem}.png)", "", f"_{caption}_ ([svg]({stem}.svg))", ""]
+        data = base64.b64encode((out / f"{stem}.png").read_bytes()).decode()
+        body.append(f'<figure id="{stem}"><img alt="{stem}.png" src="data:image/png;base64,'
+                    f'{data}"><figcaption>{html.escape(caption)} (<a href="{stem}.svg">'
+                    f"{stem}.svg</a>)</figcaption></figure>")
+    _write(out / "report.md", "\n".join(md))
+    page = (f"<!doctype html><html><head><meta charset=utf-8><title>ermrl report</title>"
+            f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
+    _write(out / "report.html", page)
+    return out / "report.html"
+
+
+def make_report(args: report.ReportArgs) -> int:
+    if args.reps < 100:
+        raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
+    if args.video_seconds <= 0:
+        raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
+    out = args.out or args.runs_dir / "report"
+    runs, evals = report.load_runs(args.runs_dir)
+    if args.seeds:
+        if missing := sorted(set(args.seeds) - set(runs.seed)):
+            raise ConfigError(f"--seeds: no run of seed {', '.join(map(str, missing))} under "
+                              f"'{args.runs_dir}'; its seeds are "
+                              f"{', '.join(map(str, sorted(set(runs.seed) - {-1})))}")
+        runs = runs[runs.seed.isin(args.seeds)].reset_index(drop=True)
+        evals = evals[evals.name.isin(runs.name)]
+    plan = (analysis_.read(args.analysis) if args.analysis is not None
+            else analysis_.for_folder(args.runs_dir))
+    if args.against is not None and args.against not in set(runs.variant):
+        shown = ", ".join(sorted(set(runs.variant) - {RANDOM}))
+        raise ConfigError(f"--against '{args.against}': no run of that variant under "
+                          f"'{args.runs_dir}'; the variants there are {shown}")
+    out.mkdir(parents=True, exist_ok=True)
+    path = write_report(dataclasses.replace(args, out=out), runs, evals, plan)
+    n = runs.status.value_counts()
+    damaged = n.get(report.DAMAGED, 0)
+    print(f"report: {path}  ({n.get(report.DONE, 0)} runs done, "
+          f"{n.get(report.UNFINISHED, 0)} unfinished, {n.get(report.MISSING, 0)} missing"
+          + (f", {damaged} damaged" if damaged else "") + ")")
+    for r in runs[runs.status == report.DAMAGED].itertuples():
+        print(f"  damaged {r.path}: {r.reason}")
+    return 0

@@ -1,0 +1,1 @@
+"""One run: the step engine, the session around it, envs, evaluation, checkpoints."""

@@ -1,0 +1,209 @@
+"""The step engine: one environment step and the updates it is owed (spec section 6). No files.
+
+It holds what a step needs (the envs, the learner and its state, the replay, the explorer, the
+run's RNG, the current episode and the train.csv window being gathered) and runs a step as named
+phases, which benchmarks/step_profile.py times one by one: `behaviour`, `explore`, `transition`,
+`store`, `advance`, then `draw` and `learn` for each update, ERE's episodic phases included. The
+session (loop.py) owns everything that touches the run folder: the lock, the logs, checkpoints,
+signals, the finish.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ermrl.algos import make_agent
+from ermrl.core.config import RunConfig
+from ermrl.core.errors import NonFiniteError
+from ermrl.core.types import Explorer, Replay, Sample, Transition
+from ermrl.explore import ExploreSettings, make_explorer
+from ermrl.replay import ReplaySettings, make_replay
+from ermrl.training import checkpoint
+from ermrl.training.evaluate import evaluate
+from ermrl.training.logwindow import LogWindow
+
+log = logging.getLogger("ermrl")
+
+
+class Engine:
+    """`replay` / `explorer` given replace the ones cfg names (a test's recording wrapper, a
+    user's own component: anything with the types.Replay / types.Explorer methods). `hint`
+    says what the user does after a failure (the session knows whether a checkpoint exists)."""
+
+    def __init__(self, cfg: RunConfig, env: Any, eval_env: Any, obs_dim: int, act_dim: int,
+                 replay: Replay | None = None, explorer: Explorer | None = None,
+                 hint: Callable[[], str] = lambda: "") -> None:
+        self.cfg, self.env, self.eval_env, self.act_dim, self.hint = cfg, env, eval_env, act_dim, hint
+        self.agent = make_agent(cfg, obs_dim, act_dim)
+        self.replay: Replay = make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg)) \
+            if replay is None else replay  # `is None`, not `or`: an empty replay is falsy
+        self.explorer: Explorer = explorer if explorer is not None else make_explorer(
+            ExploreSettings.of(cfg), obs_dim, self.agent.stochastic)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.state = self.agent.init(jax.random.PRNGKey(cfg.seed))
+        self.obs, _ = env.reset(seed=cfg.seed)
+        eval_env.reset(seed=cfg.seed + 100)
+        self.env_rng: dict | None = None  # the train env's RNG just before its latest reset
+        self.window = LogWindow()
+        self.episodes, self.ep_return = 0, 0.0
+        self.t, self.at_boundary = 0, True
+        self.next_behaviour: Any = None  # behaviour(state, obs), when the latest update made it
+        self.pending_updates = 0  # ERE episodic: owed by this episode (0 at a checkpoint)
+
+    # -- evaluation rounds: the greedy policy's episodes, and what AN2N learns from them ---------
+    def evaluation(self) -> list[Any]:
+        agent, state = self.agent, self.state
+        return evaluate(self.eval_env, lambda o: np.asarray(agent.act(state, o)),
+                        self.cfg.eval_episodes)
+
+    def observe(self, episodes: list[Any]) -> None:
+        agent, state = self.agent, self.state
+
+        def value(s: np.ndarray) -> np.ndarray:
+            return np.asarray(agent.q(state, s, agent.act(state, s)))
+
+        def q(s: np.ndarray, a: np.ndarray) -> np.ndarray:
+            return np.asarray(agent.q(state, s, a))
+
+        self.explorer.observe_evaluation(episodes, value, q)
+
+    # -- one environment step and its updates, as the phases step_profile.py times -------------
+    def behaviour(self) -> tuple[np.ndarray, np.ndarray]:
+        """(loc, scale) for the current observation. The latest update computed it under its new
+        parameters (Agent.train_step). A float32 numpy array goes to the jitted call as is
+        (jnp.asarray would first run a dtype conversion as its own dispatched op), and np.asarray
+        reads each result in ~1 us where jax.device_get takes ~25 (docs/performance.md)."""
+        behaviour, self.next_behaviour = self.next_behaviour, None
+        if behaviour is None:  # no update since the last action (warm-up ended, update_every)
+            behaviour = self.agent.behaviour(self.state, np.asarray(self.obs, np.float32))
+        loc, scale = (np.asarray(x) for x in behaviour)
+        return loc, scale
+
+    def explore(self, t: int, loc: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, bool]:
+        action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
+        if not np.all(np.isfinite(action)):
+            self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
+        return action, key
+
+    def act(self, t: int) -> tuple[np.ndarray, bool]:
+        if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (spec A12)
+            return self.rng.uniform(-1.0, 1.0, self.act_dim), False
+        return self.explore(t, *self.behaviour())
+
+    def transition(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool]:
+        next_obs, reward, terminated, truncated, _ = self.env.step(action.astype(np.float32))
+        return next_obs, float(reward), bool(terminated), bool(truncated)
+
+    def store(self, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool,
+              key: bool) -> None:
+        # Truncation stores the real final observation and terminated = 0, so it bootstraps.
+        self.replay.add(Transition(self.obs, action, reward, next_obs, terminated, key))
+
+    def advance(self, reward: float, next_obs: np.ndarray, episode_end: bool) -> None:
+        self.ep_return += reward
+        self.obs = next_obs
+        self.at_boundary = episode_end
+        if episode_end:
+            self.window.returns.append(self.ep_return)
+            self.episodes, self.ep_return = self.episodes + 1, 0.0
+            self.env_rng = checkpoint.rng_state(self.env.unwrapped.np_random)
+            self.obs, _ = self.env.reset()
+
+    def env_step(self, t: int) -> None:
+        action, key = self.act(t)
+        next_obs, reward, terminated, truncated = self.transition(action)
+        self.store(action, reward, next_obs, terminated, key)
+        self.advance(reward, next_obs, terminated or truncated)
+
+    def step(self, t: int) -> None:
+        """One environment step and the updates it is owed."""
+        cfg = self.cfg
+        self.env_step(t)
+        if t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0:
+            if cfg.updates_per_episode:
+                self.pending_updates += cfg.updates_per_step
+            else:
+                for _ in range(cfg.updates_per_step):
+                    self.update(t)
+        if self.pending_updates and (self.at_boundary or t == cfg.total_steps - 1):
+            self.update_episode(t, self.pending_updates)
+            self.pending_updates = 0
+
+    def draw(self, t: int) -> Sample:
+        return self.replay.sample(self.cfg.batch_size, self.rng, t / self.cfg.total_steps)
+
+    def learn(self, t: int, sample: Sample) -> None:
+        # train_step donates the old state's buffers to the new one: nothing may keep the old.
+        self.state, metrics, td, self.next_behaviour = self.agent.train_step(
+            self.state, sample.batch, np.asarray(self.obs, np.float32))
+        if self.replay.prioritised:  # the one host round trip a prioritised replay costs
+            self.replay.update_priorities(sample.index, np.asarray(td))
+        self.window.metrics.append(metrics)
+        self.window.update_steps.append(t)
+
+    def update(self, t: int) -> None:
+        self.learn(t, self.draw(t))
+
+    def update_episode(self, t: int, n: int) -> None:
+        """ERE's paper mode: the n updates of the episode that just ended, as one phase."""
+        self.replay.start_phase(n)
+        for _ in range(n):
+            self.update(t)
+
+    # -- guards --------------------------------------------------------------------------------
+    def fail(self, what: str) -> None:
+        raise NonFiniteError(f"{what}; {self.hint()}")
+
+    def check_finite(self) -> dict[str, np.ndarray]:
+        """Losses of the current window (naming the first bad step) and every parameter; returns
+        the window's losses stacked, for the train.csv row."""
+        w, stacked = self.window, self.window.stacked()
+        if stacked:
+            for k, v in stacked.items():
+                skipped = k in self.agent.skipped_metrics  # NaN where the update skipped it
+                bad = np.flatnonzero(np.isinf(v) if skipped else ~np.isfinite(v))
+                if bad.size:
+                    self.fail(f"non-finite {k} ({v[bad[0]]}) at step {w.update_steps[bad[0]]}")
+        if (name := nonfinite_leaf(self.state)) is not None:
+            self.fail(f"non-finite parameter {name} at step {self.t}")
+        return stacked
+
+    # -- what a checkpoint keeps of the engine -------------------------------------------------
+    def restore(self, snap: checkpoint.Snapshot) -> None:
+        """Put this freshly built engine into a checkpoint's state."""
+        self.state = snap.agent
+        self.replay.restore(snap.replay)
+        self.explorer.restore(snap.explorer)
+        self.rng = checkpoint.make_rng(snap.rng)
+        self.env_rng = snap.env_rng
+        if self.env_rng is not None:  # replay the reset that began the current episode
+            self.env.unwrapped.np_random = checkpoint.make_rng(self.env_rng)
+            self.obs, _ = self.env.reset()
+        if not np.array_equal(np.asarray(self.obs), snap.obs):
+            log.warning("the env did not reproduce its state from its RNG: the resumed run goes "
+                        "on correctly but will not match an uninterrupted one digit for digit")
+        self.eval_env.unwrapped.np_random = checkpoint.make_rng(snap.eval_env_rng)
+        self.episodes, self.window = snap.episodes, snap.window
+        self.t, self.at_boundary = snap.step, True  # checkpoints are taken at episode boundaries
+
+
+def nonfinite_leaf(tree: Any) -> str | None:
+    """The path of the first floating leaf holding a NaN or inf, or None (one jitted check on
+    the device; the host copy only when something is wrong)."""
+    if bool(_all_finite(tree)):
+        return None
+    leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(tree))[0]
+    return next(jax.tree_util.keystr(p) for p, x in leaves
+                if np.issubdtype(x.dtype, np.floating) and not np.isfinite(x).all())
+
+
+@jax.jit
+def _all_finite(tree: Any) -> jax.Array:
+    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
+    return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))
