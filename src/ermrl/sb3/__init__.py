@@ -16,7 +16,7 @@ try:
 except ImportError as e:  # pragma: no cover - the extra is missing
     raise ImportError(f"ermrl.sb3 needs the sb3 extra: pip install 'ermrl[sb3]' ({e})") from None
 
-from ermrl.sb3.algos import ERMDDPG, ERMSAC, ERMTD3, PERDDPG, PERSAC, PERTD3
+from ermrl.sb3.an2n import ERMDDPG, ERMSAC, ERMTD3
 from ermrl.sb3.buffers import (
     BUFFERS,
     CERReplayBuffer,
@@ -27,6 +27,7 @@ from ermrl.sb3.buffers import (
     LinearReplayBuffer,
     PrioritizedReplayBuffer,
 )
+from ermrl.sb3.prioritised import PERDDPG, PERSAC, PERTD3
 
 __all__ = ["BUFFERS", "ERMDDPG", "ERMSAC", "ERMTD3", "PERDDPG", "PERSAC", "PERTD3",
            "CERReplayBuffer", "EREReplayBuffer", "ERMReplayBuffer", "ErmrlReplayBuffer",

@@ -1,0 +1,142 @@
+"""SB3's SAC, TD3 and DDPG for PER and LAP (docs/sb3.md): importance weights in the critic loss
+(PER) or LAP's Huber loss, and priorities from the TD errors, as ermrl's own algorithms do.
+Their train() is SB3's, with the critic loss replaced; nothing else changes.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from stable_baselines3 import DDPG, SAC, TD3
+from stable_baselines3.common.utils import polyak_update
+
+from ermrl.sb3.base import _Ermrl
+from ermrl.sb3.buffers import PrioritizedReplayBuffer
+
+
+def prioritised_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], target_q: th.Tensor,
+                            ) -> th.Tensor:
+    """Sum over critics of the batch mean of w * d^2 (PER) or Huber(d) (LAP), d = Q - y; sends
+    max over the critics of |d| back to the buffer as the new priorities."""
+    d = th.cat([q - target_q for q in current_q], dim=1)  # (batch, critics)
+    buffer.update_priorities(d.detach().abs().max(dim=1).values.cpu().numpy())
+    if buffer.critic_loss == "huber":
+        k, a = buffer.kappa, d.abs()
+        per_row = th.where(a <= k, 0.5 * d**2, k * (a - 0.5 * k))
+    else:
+        per_row = d**2 if buffer.last_weights is None else buffer.last_weights * d**2
+    return per_row.mean(dim=0).sum()
+
+
+class _Prioritised(_Ermrl):
+    default_buffer = PrioritizedReplayBuffer
+    # it applies the weights and sends back the TD errors
+    serves: ClassVar[dict[str, Any]] = {"priorities": True}
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if not hasattr(self.replay_buffer, "critic_loss"):
+            raise ValueError(f"{type(self).__name__} needs a prioritised buffer: "
+                             "PrioritizedReplayBuffer or LAPReplayBuffer (ermrl.sb3)")
+
+
+class _PrioritisedTD3(_Prioritised):
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        """SB3's TD3.train with `prioritised_critic_loss` (n-step discounts are not offered)."""
+        self.replay_buffer.progress = 1.0 - self._current_progress_remaining
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            with th.no_grad():
+                noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
+                noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
+                next_a = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
+                next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
+                next_q = next_q.min(dim=1, keepdim=True).values
+                y = data.rewards + (1 - data.dones) * self.gamma * next_q
+            loss = prioritised_critic_loss(self.replay_buffer,
+                                           self.critic(data.observations, data.actions), y)
+            critic_losses.append(loss.item())
+            self.critic.optimizer.zero_grad()
+            loss.backward()
+            self.critic.optimizer.step()
+            if self._n_updates % self.policy_delay == 0:
+                actor_loss = -self.critic.q1_forward(data.observations,
+                                                     self.actor(data.observations)).mean()
+                actor_losses.append(actor_loss.item())
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), self.tau)
+                polyak_update(self.critic_batch_norm_stats, self.critic_batch_norm_stats_target, 1.0)
+                polyak_update(self.actor_batch_norm_stats, self.actor_batch_norm_stats_target, 1.0)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+
+class PERTD3(_PrioritisedTD3, TD3):
+    """TD3 with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
+
+
+class PERDDPG(_PrioritisedTD3, DDPG):
+    """DDPG with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
+
+
+class PERSAC(_Prioritised, SAC):
+    """SAC with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        """SB3's SAC.train with `prioritised_critic_loss` (halved, as SB3 halves its MSE)."""
+        self.replay_buffer.progress = 1.0 - self._current_progress_remaining
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers.append(self.ent_coef_optimizer)
+        self._update_learning_rate(optimizers)
+        ent_coefs, actor_losses, critic_losses = [], [], []
+        for step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            actions_pi, log_prob = self.actor.action_log_prob(data.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            if self.ent_coef_optimizer is not None:
+                ent_coef = th.exp(self.log_ent_coef.detach())
+                ent_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                self.ent_coef_optimizer.zero_grad()
+                ent_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            ent_coefs.append(ent_coef.item())
+            with th.no_grad():
+                next_a, next_logp = self.actor.action_log_prob(data.next_observations)
+                next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
+                next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_logp.reshape(-1, 1)
+                y = data.rewards + (1 - data.dones) * self.gamma * next_q
+            loss = 0.5 * prioritised_critic_loss(self.replay_buffer,
+                                                 self.critic(data.observations, data.actions), y)
+            critic_losses.append(loss.item())
+            self.critic.optimizer.zero_grad()
+            loss.backward()
+            self.critic.optimizer.step()
+            q_pi = th.cat(self.critic(data.observations, actions_pi), dim=1)
+            actor_loss = (ent_coef * log_prob - q_pi.min(dim=1, keepdim=True).values).mean()
+            actor_losses.append(actor_loss.item())
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+            if step % self.target_update_interval == 0:
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
