@@ -11,8 +11,8 @@ the same classes. What a buffer cannot know by itself comes from outside:
   `info["erm_key"]` where an env wrapper marks key transitions itself;
 - importance weights and TD errors (PER, LAP): only `PERTD3`/`PERSAC`/`PERDDPG` use them, so
   these buffers refuse to be built by any other algorithm;
-- the algorithm's batch size (for the checks that involve it): read off the algorithm that
-  builds the buffer.
+- the algorithm's batch size: read off the algorithm that builds or samples the buffer (sbx
+  asks for all of train()'s mini-batches in one call).
 """
 
 from __future__ import annotations
@@ -28,14 +28,15 @@ from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from ermrl.sb3.options import buffer_settings
-from ermrl.types import Transition
+from ermrl.types import Batch, Sample, Transition
 
 PRIORITISED_ALGOS = "ermrl.sb3.PERTD3, PERSAC or PERDDPG"
 
 
 def _algorithm_of(frame: Any, depth: int = 4) -> BaseAlgorithm | None:
     """The SB3/sbx algorithm running in `frame` or one of its callers, if any: the one building
-    a buffer (its _setup_model). A buffer is handed neither the algorithm nor its batch size."""
+    a buffer (its _setup_model) or sampling from it (its train). A buffer is handed neither the
+    algorithm nor its batch size, and sbx asks for all of train()'s mini-batches at once."""
     for _ in range(depth):
         if frame is None:
             return None
@@ -43,6 +44,10 @@ def _algorithm_of(frame: Any, depth: int = 4) -> BaseAlgorithm | None:
             return me
         frame = frame.f_back
     return None
+
+
+def _from_sbx(algorithm: Any) -> bool:
+    return type(algorithm).__module__.split(".")[0] == "sbx"
 
 
 class ErmrlReplayBuffer(ReplayBuffer):
@@ -77,6 +82,11 @@ class ErmrlReplayBuffer(ReplayBuffer):
         if optimize_memory_usage:
             raise ValueError(f"{name} already stores each observation once, exactly across "
                              "episode ends: leave optimize_memory_usage=False")
+        if self.needs_algorithm and not priorities and _from_sbx(builder):
+            raise ValueError(f"{name} cannot serve sbx's {type(builder).__name__}: sbx has no "
+                             "weighted-loss counterpart of PERTD3/PERSAC/PERDDPG (none of its "
+                             "algorithms applies importance weights or LAP's Huber loss and "
+                             f"sends back TD errors); use SB3's torch classes {self.needs_algorithm}")
         if self.needs_algorithm and not priorities:
             raise ValueError(f"{name} needs an algorithm that applies its importance weights "
                              f"and sends back TD errors: use {self.needs_algorithm}")
@@ -153,8 +163,8 @@ class ErmrlReplayBuffer(ReplayBuffer):
     def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:  # type: ignore[override]
         if len(self.replay) == 0:
             raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
-        s = self.replay.sample(batch_size, self.rng, self.progress)
-        self.replay.train_row()  # SB3 logs no train.csv: the replay's window is dropped
+        # the caller: an algorithm's train(), or a subclass's sample() that train() called
+        s = self._draw(batch_size, _algorithm_of(sys._getframe(1), depth=2))
         self.last_index, self.last_from_key = s.index, s.from_key
         # len(reward), not batch_size: CER's total="bs+1" gives one row more than asked for
         b, shape = s.batch, (len(s.batch.reward), *self.obs_shape)
@@ -164,6 +174,25 @@ class ErmrlReplayBuffer(ReplayBuffer):
         reward = self._normalize_reward(b.reward[:, None], env)
         data = (obs, b.action, next_obs, b.terminated[:, None], reward)
         return ReplayBufferSamples(*(self.to_torch(np.asarray(x, np.float32)) for x in data))
+
+    def _draw(self, n: int, algorithm: BaseAlgorithm | None) -> Sample:
+        """One mini-batch per update. SB3 asks for each update's batch_size rows; sbx asks once
+        for gradient_steps x batch_size and slices them in order, so those are drawn as that
+        many batches of batch_size: CER's newest row ends each one, ERE's window moves and ERM
+        puts its key rows in each, as they would for separate updates."""
+        size = getattr(algorithm, "batch_size", 0) or n
+        updates = n // size if n > size and n % size == 0 else 1
+        parts = []
+        for _ in range(updates):
+            parts.append(self.replay.sample(n // updates, self.rng, self.progress))
+            self.replay.train_row()  # SB3 logs no train.csv: the replay's window is dropped
+        if updates == 1:
+            return parts[0]
+        weights = [p.batch.weight for p in parts]
+        batch = Batch(*(np.concatenate(c) for c in zip(*(p.batch[:5] for p in parts))),
+                      weight=None if weights[0] is None else np.concatenate(weights))
+        return Sample(batch, np.concatenate([p.index for p in parts]),
+                      np.concatenate([p.from_key for p in parts]))
 
     def update_priorities(self, td_abs: np.ndarray) -> None:
         """|TD error| of the rows of the latest `sample` (max over the critics)."""
