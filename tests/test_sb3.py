@@ -31,7 +31,7 @@ from ermrl.sb3 import (
     LinearReplayBuffer,
     PrioritizedReplayBuffer,
 )
-from ermrl.sb3.algos import prioritised_critic_loss
+from ermrl.sb3.prioritised import prioritised_critic_loss
 
 torch.set_num_threads(1)
 OBS, ACT = spaces.Box(-10, 10, (3,), np.float32), spaces.Box(-1, 1, (2,), np.float32)
