@@ -38,6 +38,8 @@ RUNS = {  # name: extra flags (env Pendulum-v1 unless given)
     "td3-ere": ["--algo", "td3", "--replay", "ere", "--ere.c-min", "100"],
     "sac-cer": ["--algo", "sac", "--replay", "cer"],
     "td3-erm-hopper": ["--algo", "td3", "--erm", "--env", "Hopper-v5"],
+    "td3-erm-per": ["--algo", "td3", "--erm", "--erm.within-buffer", "per"],
+    "sac-fixed-alpha": ["--algo", "sac", "--sac.alpha", "0.2"],
     "random": ["--algo", "random"],
 }
 
@@ -48,6 +50,21 @@ def without_speed(path: Path) -> list[list[str]]:
         return rows
     col = rows[0].index("steps_per_sec")
     return [r[:col] + r[col + 1:] for r in rows]
+
+
+def differing(b: Path, f: Path) -> str:
+    """Which files and columns differ, to tell a changed diagnostic from changed training."""
+    out = []
+    for n in ("eval.csv", "train.csv"):
+        x, y = without_speed(b / n), without_speed(f / n)
+        if x == y:
+            continue
+        if not x or not y or x[0] != y[0] or len(x) != len(y):
+            out.append(f"{n}: header or length")
+            continue
+        cols = [c for i, c in enumerate(x[0]) if any(r[i] != s[i] for r, s in zip(x, y))]
+        out.append(f"{n}: {', '.join(cols)}")
+    return "  (" + "; ".join(out) + ")"
 
 
 def train_all(src: Path, out: Path) -> None:
@@ -110,7 +127,7 @@ def main() -> int:
             ok = all(without_speed(b / n) == without_speed(f / n) for n in ("eval.csv", "train.csv")
                      if (b / n).exists() or (f / n).exists())
             same += ok
-            print(f"{'same' if ok else 'DIFFERENT':>9}  {name}")
+            print(f"{'same' if ok else 'DIFFERENT':>9}  {name}{'' if ok else differing(b, f)}")
     print(f"RESULT runs={len(names)} identical={same}")
     return 0 if same == len(names) else 1
 
