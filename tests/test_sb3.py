@@ -10,11 +10,11 @@ from gymnasium import spaces
 from ermrl.core.config import ERMConfig, PERConfig
 from ermrl.replay import (
     DualReplay,
-    PrioritizedReplay,
     Storage,
     Transition,
     annealed_beta,
     per_priority,
+    prioritized_replay,
 )
 from ermrl.replay.samplers import linear
 from ermrl.sb3 import (
@@ -88,7 +88,7 @@ def test_per_weights_are_ermrls_for_the_same_priorities():
     per = PERConfig()
     buf = PrioritizedReplayBuffer(500, OBS, ACT, device="cpu", seed=3, priorities=True)
     buf.start_learning(100, 1000)  # beta from 0.4 at t = 100 to 1 at t = 1000
-    own = PrioritizedReplay(Storage(500, 3, 2), per_priority(per.alpha, per.eps),
+    own = prioritized_replay(Storage(500, 3, 2), per_priority(per.alpha, per.eps),
                             annealed_beta(per.beta0, per.beta_end, 0.1), per.weight_norm)
     for o, o2, a, r, _ in stream(200):
         buf.add(o[None], o2[None], a[None], np.array([r]), np.array([False]), [{}])

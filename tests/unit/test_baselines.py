@@ -15,17 +15,17 @@ from ermrl.core.config import CERConfig, EREConfig, RunConfig
 from ermrl.core.types import Batch
 from ermrl.replay import (
     CombinedReplay,
-    EREReplay,
-    PrioritizedReplay,
     ReplaySettings,
     SingleReplay,
     Storage,
     Transition,
     annealed_beta,
+    ere_replay,
     ere_window,
     lap_priority,
     make_replay,
     per_priority,
+    prioritized_replay,
     uniform,
 )
 from ermrl.replay.sumtree import MinTree, SumTree
@@ -107,7 +107,7 @@ def test_min_tree_tracks_the_smallest_leaf():
 
 # -- 16. PER -----------------------------------------------------------------------------------
 def per(capacity=100, n=0, alpha=0.6, norm="buffer"):
-    return PrioritizedReplay(tagged(capacity, 0), per_priority(alpha, 1e-6),
+    return prioritized_replay(tagged(capacity, 0), per_priority(alpha, 1e-6),
                              annealed_beta(0.4, 1.0, 0.1), norm), n
 
 
@@ -185,7 +185,7 @@ def test_beta_anneals_from_the_first_update_to_the_last_step():
 
 # -- 17. LAP and PAL ---------------------------------------------------------------------------
 def test_lap_leaves_are_at_least_one_and_it_gives_no_weights():
-    r = PrioritizedReplay(tagged(100, 0), lap_priority(0.4, 1.0))
+    r = prioritized_replay(tagged(100, 0), lap_priority(0.4, 1.0))
     add(r, 60)
     td = np.random.default_rng(9).exponential(1.0, 60)
     r.update_priorities(np.arange(60), td)
@@ -262,7 +262,7 @@ def test_ere_window_schedule():
 
 def test_ere_draws_only_from_the_newest_window():
     cfg = EREConfig(c_min=50, mode="episodic")
-    r = EREReplay(tagged(1000, 800), cfg)
+    r = ere_replay(tagged(1000, 800), cfg)
     rng = np.random.default_rng(13)
     r.start_phase(200)
     for k in range(1, 201):
@@ -270,7 +270,7 @@ def test_ere_draws_only_from_the_newest_window():
         c = ere_window(800, 0.996, k, 200, 50, 1000)
         assert np.all(s.batch.reward >= 800 - c)  # reward = arrival order
     rng = np.random.default_rng(14)
-    per_step = EREReplay(tagged(1000, 800), EREConfig(c_min=50, mode="per_step"))
+    per_step = ere_replay(tagged(1000, 800), EREConfig(c_min=50, mode="per_step"))
     for u in range(2500):  # k = (u mod 1000) + 1 of a 1000-update phase
         s = per_step.sample(8, rng, 0.0)
         assert np.all(s.batch.reward >= 800 - ere_window(800, 0.996, u % 1000 + 1, 1000, 50,
@@ -278,7 +278,7 @@ def test_ere_draws_only_from_the_newest_window():
 
 
 def test_ere_with_eta_one_is_uniform_over_the_buffer():
-    r = EREReplay(tagged(100, 100), EREConfig(eta0=1.0, eta_end=1.0, c_min=1))
+    r = ere_replay(tagged(100, 100), EREConfig(eta0=1.0, eta_end=1.0, c_min=1))
     rng = np.random.default_rng(15)
     r.start_phase(1000)
     counts = np.bincount(np.concatenate([r.sample(50, rng, 0.0).batch.reward.astype(int)

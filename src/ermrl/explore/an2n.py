@@ -36,7 +36,7 @@ class KeyGate:
     """Threshold gate sim >= tau, or quantile gate: sim in the top f of the recent window.
 
     The quantile gate ranks against the window of earlier similarities (then adds the new one),
-    needs 100 of them before it can fire, and recomputes the quantile every `REFRESH` steps: an
+    needs `MIN_FILLED` of them before it can fire, and recomputes the quantile every `REFRESH` steps: an
     exact quantile of 10,000 values costs ~0.2 ms, more than the rest of AN2N per step.
     """
 
@@ -113,7 +113,7 @@ class AN2N:
         window."""
         row = {"key_fraction_generated": self.key_gen / max(steps, 1),
                "dilemma_size": len(self.memory)}
-        sims = [s for s in self.sims if np.isfinite(s)]  # checkpoints before 2026-12-16 kept -inf
+        sims = [s for s in self.sims if np.isfinite(s)]  # a format-1 checkpoint may hold -inf
         if sims:
             row.update(sim_mean=float(np.mean(sims)), sim_max=float(np.max(sims)))
         self.key_gen, self.sims = 0, []

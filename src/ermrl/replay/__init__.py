@@ -13,20 +13,19 @@ from __future__ import annotations
 from typing import NamedTuple
 
 from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig, RunConfig
-from ermrl.core.types import Transition
-from ermrl.replay.dual import DualReplay, SingleReplay, key_count, key_fraction
+from ermrl.core.types import Replay, Transition
+from ermrl.replay.dual import DualReplay, key_count, key_fraction
 from ermrl.replay.prioritized import (
-    PrioritizedReplay,
     PrioritySampler,
     annealed_beta,
     lap_priority,
     per_priority,
+    prioritized_replay,
 )
-from ermrl.replay.recent import CombinedReplay, EREReplay, RecentSampler, ere_window
+from ermrl.replay.recent import CombinedReplay, RecentSampler, ere_replay, ere_window
 from ermrl.replay.samplers import SAMPLERS, RankFn, RankSampler, Sampler, linear, uniform
+from ermrl.replay.single import SingleReplay
 from ermrl.replay.storage import Storage
-
-Replay = SingleReplay | DualReplay | CombinedReplay
 
 
 class ReplaySettings(NamedTuple):
@@ -84,7 +83,7 @@ def make_replay(kind: str, obs_dim: int, act_dim: int, s: ReplaySettings | None 
     if kind in ("per", "lap"):
         return SingleReplay(storage, sampler(kind, s.buffer_size, s))
     if kind == "ere":
-        return EREReplay(storage, s.ere)
+        return ere_replay(storage, s.ere)
     if kind == "cer":
         base = SingleReplay(storage, sampler(s.cer.base, s.buffer_size, s))
         return CombinedReplay(base, extra=s.cer.total == "bs+1")
@@ -92,8 +91,31 @@ def make_replay(kind: str, obs_dim: int, act_dim: int, s: ReplaySettings | None 
     return SingleReplay(storage, SAMPLERS.get(kind, uniform))
 
 
-__all__ = ["SAMPLERS", "CombinedReplay", "DualReplay", "EREReplay", "PrioritizedReplay",
-           "PrioritySampler", "RankFn", "RankSampler", "RecentSampler", "Replay", "ReplaySettings",
-           "Sampler", "SingleReplay", "Storage", "Transition", "annealed_beta", "ere_window",
-           "erm_replay", "key_count", "key_fraction", "lap_priority", "linear", "make_replay",
-           "per_priority", "sampler", "uniform"]
+__all__ = [
+    "SAMPLERS",
+    "CombinedReplay",
+    "DualReplay",
+    "PrioritySampler",
+    "RankFn",
+    "RankSampler",
+    "RecentSampler",
+    "Replay",
+    "ReplaySettings",
+    "Sampler",
+    "SingleReplay",
+    "Storage",
+    "Transition",
+    "annealed_beta",
+    "ere_replay",
+    "ere_window",
+    "erm_replay",
+    "key_count",
+    "key_fraction",
+    "lap_priority",
+    "linear",
+    "make_replay",
+    "per_priority",
+    "prioritized_replay",
+    "sampler",
+    "uniform",
+]

@@ -1,4 +1,4 @@
-"""Mixing: one buffer, or ERM's key / non-key pair with the scheduled key fraction (spec 4.2-4.3).
+"""ERM's key / non-key pair of buffers, mixed with the scheduled key fraction (spec 4.2-4.3).
 
 Key-ness is decided outside: the loop calls `add(Transition(..., key))`. `sample` returns the batch, its
 ring slots and a per-row "came from the key buffer" mask, and leaves no state behind for a later
@@ -14,58 +14,8 @@ import numpy as np
 from ermrl.core.config import ERMConfig
 from ermrl.core.types import Batch, Sample, Transition
 from ermrl.replay.samplers import RankFn, RankSampler, Sampler
+from ermrl.replay.single import LoopHooks
 from ermrl.replay.storage import Storage
-
-
-class LoopHooks:
-    """What the training loop may call on any replay and only some use (types.Replay)."""
-
-    train_columns: tuple[str, ...] = ()
-
-    def start_phase(self, k_total: int) -> None:
-        """ERE's episodic mode: the k_total updates of the episode that just ended begin."""
-
-    def train_row(self) -> dict:
-        """This replay's train.csv values since the last row (the call starts a new window)."""
-        return {}
-
-
-class SingleReplay(LoopHooks):
-    """One ring buffer and one sampler: a rank function (uniform, linear) or a stateful Sampler
-    (PER's and LAP's sum trees, ERE's shrinking window)."""
-
-    def __init__(self, storage: Storage, sampler: Sampler | RankFn) -> None:
-        self.storage = storage
-        self.sampler: Sampler = sampler if hasattr(sampler, "sample") else RankSampler(sampler)
-        self.prioritised = self.sampler.prioritised
-
-    def __len__(self) -> int:
-        return len(self.storage)
-
-    def add(self, tr: Transition) -> None:
-        slot = self.storage.ptr
-        self.storage.add(tr)
-        self.sampler.on_add(slot)
-
-    def state(self) -> dict:
-        return {"storage": self.storage.state(), **self.sampler.state()}
-
-    def restore(self, s: dict) -> None:
-        self.storage.restore(s["storage"])
-        self.sampler.restore(s)
-
-    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
-        slots, weight = self.sampler.sample(self.storage, n, rng, progress)
-        batch = self.storage.gather_slots(slots)
-        if weight is not None:
-            batch = batch._replace(weight=weight)
-        return Sample(batch, slots, np.zeros(n, bool))
-
-    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
-        self.sampler.update(index, td_abs)
-
-    def start_phase(self, k_total: int) -> None:
-        self.sampler.start_phase(k_total)
 
 
 def key_fraction(cfg: ERMConfig, progress: float) -> float:

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ermrl.replay.dual import SingleReplay
 from ermrl.replay.samplers import RankSampler
+from ermrl.replay.single import SingleReplay
 from ermrl.replay.storage import Storage
 from ermrl.replay.sumtree import MinTree, SumTree
 
@@ -72,7 +72,7 @@ class PrioritySampler(RankSampler):
         self.max_leaf, self.size = float(s["max_leaf"]), len(s["leaves"])
 
 
-def PrioritizedReplay(storage: Storage, priority: Callable[[np.ndarray], np.ndarray],
+def prioritized_replay(storage: Storage, priority: Callable[[np.ndarray], np.ndarray],
                       beta: Callable[[float], float] | None = None,
                       weight_norm: str = "buffer") -> SingleReplay:
     """PER or LAP: one ring buffer with a PrioritySampler."""

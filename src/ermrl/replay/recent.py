@@ -13,8 +13,8 @@ import numpy as np
 
 from ermrl.core.config import EREConfig
 from ermrl.core.types import Batch, Sample, Transition
-from ermrl.replay.dual import LoopHooks, SingleReplay
 from ermrl.replay.samplers import RankSampler
+from ermrl.replay.single import LoopHooks, SingleReplay
 from ermrl.replay.storage import Storage
 
 
@@ -60,7 +60,7 @@ class RecentSampler(RankSampler):
         self.k, self.k_total, self.updates = int(s["k"]), int(s["k_total"]), int(s["updates"])
 
 
-def EREReplay(storage: Storage, cfg: EREConfig) -> SingleReplay:
+def ere_replay(storage: Storage, cfg: EREConfig) -> SingleReplay:
     """ERE: one ring buffer with a RecentSampler."""
     return SingleReplay(storage, RecentSampler(cfg))
 

@@ -6,6 +6,7 @@ Figure 1 (state drift between two training stages) and the rliable interval plot
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 import matplotlib
@@ -16,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from ermrl.core import results
+from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import LEARNERS
 
 Figure = tuple[str, str]
@@ -25,9 +27,12 @@ COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": 
 
 
 def save(fig: plt.Figure, out: Path, stem: str) -> None:
+    """PNG and SVG, each written whole or not at all (savefig writes in place)."""
     fig.tight_layout()
-    fig.savefig(out / f"{stem}.png", dpi=110)
-    fig.savefig(out / f"{stem}.svg")
+    for suffix, kw in ((".png", {"dpi": 110}), (".svg", {})):
+        buf = io.BytesIO()
+        fig.savefig(buf, format=suffix[1:], **kw)
+        write_bytes_atomic(out / f"{stem}{suffix}", buf.getvalue())
     plt.close(fig)
 
 

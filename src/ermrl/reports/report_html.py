@@ -43,12 +43,17 @@ def _write(path: Path, text: str) -> None:
     write_bytes_atomic(path, text.encode())
 
 
+def _csv(df: pd.DataFrame, path: Path, index: bool = True) -> None:
+    """pandas writes in place; a report killed mid-table would leave half a CSV."""
+    _write(path, df.to_csv(index=index))
+
+
 def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list[dict[str, Any]]:
     """Table 1 twice (final, mean over all evaluations) and, optionally, beside the paper's."""
     shown = []
     for metric, what in METRICS.items():
         t = report.table1(runs, sc, metric)
-        t.to_csv(out / f"table1_{metric}.csv", index=False)
+        _csv(t, out / f"table1_{metric}.csv", index=False)
         md = report.wide(t, ("**", "**"))
         caption = f"Table 1 ({what}): mean ± std over seeds; best per column in bold"
         _write(out / f"table1_{metric}.md", report.markdown(md) + "\n")
@@ -61,7 +66,7 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
             shown.append(dict(title="Final evaluation of each run, by seed", md=report.markdown(
                 seeds), html=_html_table(seeds)))
         if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
-            bp.to_csv(out / "table1_vs_paper.csv")
+            _csv(bp, out / "table1_vs_paper.csv")
             title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
                      "say which statistic it reports)")
             shown.append(dict(title=title, md=report.markdown(bp), html=_html_table(bp)))
@@ -81,7 +86,7 @@ def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, 
     fam = verdicts.family(sc, evals, plan, extra, seed, planned.to_dict())
     notes = " ".join(fam.notes)
     if not fam.rows.empty:
-        fam.rows.to_csv(out / "verdicts.csv", index=False)
+        _csv(fam.rows, out / "verdicts.csv", index=False)
     shown = []
     for env, t in verdicts.shown(fam, report.label).items():
         stem = "verdicts_" + env.lower().replace(":", "_").replace("/", "_")
@@ -99,8 +104,8 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
     if sc[sc.algo != RANDOM].empty:
         return [], pd.DataFrame()
     agg, poi = stats_.aggregates(sc, reps, seed, against)
-    agg.to_csv(out / "iqm.csv", index=False)
-    poi.to_csv(out / "probability_of_improvement.csv", index=False)
+    _csv(agg, out / "iqm.csv", index=False)
+    _csv(poi, out / "probability_of_improvement.csv", index=False)
     fmt = lambda x: f"{x:.3f}"  # noqa: E731
     a = pd.DataFrame({"IQM": agg.iqm.map(fmt), "95% CI": [f"[{lo:.3f}, {hi:.3f}]" for lo, hi in
                                                           zip(agg.ci_low, agg.ci_high)],
@@ -127,7 +132,7 @@ def key_table(runs: pd.DataFrame, out: Path) -> Sections:
     k = report.key_fractions(runs)
     if k.empty:
         return []
-    k.to_csv(out / "key_fractions.csv", index=False)
+    _csv(k, out / "key_fractions.csv", index=False)
     ms = lambda m, s: f"{m:.3f}" + ("" if pd.isna(s) else f" ± {s:.3f}")  # noqa: E731
     w = pd.DataFrame({
         "env": k.env, "flagged key (share of steps)": [
@@ -203,7 +208,7 @@ def code_versions(runs: pd.DataFrame) -> str:
 
 
 def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
-    runs.drop(columns=["order"]).to_csv(out / "runs.csv", index=False)
+    _csv(runs.drop(columns=["order"]), out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in

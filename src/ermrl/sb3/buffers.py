@@ -13,11 +13,11 @@ import numpy as np
 from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig
 from ermrl.replay import (
     CombinedReplay,
-    EREReplay,
     ReplaySettings,
     SingleReplay,
     Storage,
     annealed_beta,
+    ere_replay,
     erm_replay,
     sampler,
 )
@@ -121,7 +121,7 @@ class EREReplayBuffer(ErmrlReplayBuffer):
             raise ValueError("EREReplayBuffer's episodic mode needs one env (its phases follow "
                              "one episode): use ere=dict(mode='per_step') with n_envs > 1")
         self.episode_steps = 0
-        return EREReplay(Storage(capacity, obs_dim, act_dim), c)
+        return ere_replay(Storage(capacity, obs_dim, act_dim), c)
 
     def on_add(self, episode_end: bool) -> None:
         self.episode_steps += 1

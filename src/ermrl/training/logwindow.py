@@ -15,8 +15,8 @@ import numpy as np
 from ermrl.core.types import Explorer, Replay
 
 SAVED = ("update_steps", "returns", "t_start")
-# What checkpoints of format 1 before 2026-12-18 kept here and a component now keeps itself
-# (AN2N: key_gen, sims; ERM's replay: key_batch): checkpoint.load hands them on.
+# Fields a format-1 checkpoint may hold here that a component keeps itself (AN2N: key_gen,
+# sims; ERM's replay: key_batch): checkpoint.load hands them on, so such checkpoints resume.
 MOVED = ("key_batch", "key_gen", "sims")
 
 

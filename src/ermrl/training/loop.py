@@ -159,17 +159,18 @@ class Run:
         lo, hi = action_bounds(e.env)
         save_policy(self.run_dir / FILENAME, e.agent.actor_params(e.state),
                     algo=self.cfg.algo, act_dim=e.act_dim, action_low=lo, action_high=hi)
-        self.eval_log.close()
-        self.train_log.close()
-        results.mark_done(self.run_dir)
-        if not self.cfg.keep_checkpoint:
-            (self.run_dir / checkpoint.FILENAME).unlink(missing_ok=True)
-        self.close()
+        self.close(done=True)
 
-    def close(self) -> None:
-        """Logs (closing a closed one does nothing), the TensorBoard writer, the lock."""
+    def close(self, done: bool = False) -> None:
+        """The logs, then (a finished run) DONE and the checkpoint's removal, then the
+        TensorBoard writer and the lock: DONE is written while the folder is still locked, so
+        no sweep sees the run unfinished and free."""
         self.eval_log.close()
         self.train_log.close()
+        if done:
+            results.mark_done(self.run_dir)
+            if not self.cfg.keep_checkpoint:
+                (self.run_dir / checkpoint.FILENAME).unlink(missing_ok=True)
         if self.tb is not None:
             self.tb.close()
         self.lock.release()
