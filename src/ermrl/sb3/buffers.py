@@ -40,6 +40,7 @@ from ermrl.replay import (
 )
 
 PRIORITISED_ALGOS = "ermrl.sb3.PERTD3, PERSAC or PERDDPG"
+LEARN = "learn"  # total_timesteps=LEARN: learn()'s T, told by ermrl.sb3.schedule.LearnSchedule
 
 
 def _config(cls: type, value: Any) -> Any:
@@ -68,7 +69,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
     def __init__(
         self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
         device: th.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-        handle_timeout_termination: bool = True, *, total_timesteps: int | None = None,
+        handle_timeout_termination: bool = True, *, total_timesteps: int | str | None = None,
         seed: int | None = None, algorithm: str | None = None, priorities: bool = False,
         **kwargs: Any,
     ) -> None:
@@ -86,9 +87,9 @@ class ErmrlReplayBuffer(ReplayBuffer):
                              f"and sends back TD errors: use {self.needs_algorithm}")
         self._progress: float | None = None
         if self.needs_progress and algorithm is None and not priorities and not total_timesteps:
-            raise ValueError(f"{name} follows t/T: pass replay_buffer_kwargs="
-                             "dict(total_timesteps=...) (the number given to learn()), or use "
-                             "an ermrl.sb3 algorithm, which tells it")
+            raise ValueError(f"{name} follows t/T: pass replay_buffer_kwargs=dict(total_timesteps="
+                             "'learn') and learn(..., callback=ermrl.sb3.schedule.LearnSchedule()), "
+                             "or total_timesteps=N (learn()'s N), or use an ermrl.sb3 algorithm")
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs)
         self.optimize_memory_usage = False
         self.handle_timeout_termination = handle_timeout_termination
@@ -111,14 +112,19 @@ class ErmrlReplayBuffer(ReplayBuffer):
         raise NotImplementedError
 
     def start_learning(self, learning_starts: int, total_timesteps: int) -> None:
-        """Called by ermrl's SB3 algorithms when learn() begins (PER's beta schedule)."""
+        """When learn() begins (ermrl's SB3 algorithms, LearnSchedule): T is learn()'s."""
+        self.total_timesteps = total_timesteps
 
     # -- SB3's interface -------------------------------------------------------------------------
     @property
     def progress(self) -> float:
         if self._progress is not None:
             return self._progress
-        return min(self.added / self.total_timesteps, 1.0) if self.total_timesteps else 0.0
+        t = self.total_timesteps
+        if t == LEARN and self.needs_progress:
+            raise ValueError(f"{type(self).__name__}: total_timesteps={LEARN!r}, but nothing told "
+                             "it learn()'s T: add callback=ermrl.sb3.schedule.LearnSchedule()")
+        return min(self.added / t, 1.0) if t and t != LEARN else 0.0
 
     @progress.setter
     def progress(self, value: float) -> None:

@@ -1,0 +1,41 @@
+"""T for ermrl's buffers from learn(total_timesteps), under algorithms ermrl did not write.
+
+ERM's key fraction and ERE's window follow t/T. ermrl's own SB3 algorithms tell their buffer
+t/T before every update; SB3's or sbx's `TD3`/`SAC` cannot, so a buffer under them counts its
+transitions against a T of its own. Typed by hand (`replay_buffer_kwargs=dict(total_timesteps=
+N)`), that T drifts from learn()'s as soon as one of the two numbers changes (RL Zoo's `-n`
+overrides `n_timesteps` but not the buffer's kwargs), and the schedule is then silently
+stretched or cut. With `total_timesteps="learn"` and this callback, T is learn()'s:
+
+    TD3("MlpPolicy", env, replay_buffer_class=EREReplayBuffer,
+        replay_buffer_kwargs=dict(total_timesteps="learn")).learn(N, callback=LearnSchedule())
+
+RL Zoo: `callback: ermrl.sb3.schedule.LearnSchedule` in the hyperparameter file.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from ermrl.sb3.buffers import LEARN, ErmrlReplayBuffer
+
+
+class LearnSchedule(BaseCallback):
+    """Tells the model's ermrl buffer learn()'s T (and the warm-up) when training starts."""
+
+    def _on_training_start(self) -> None:
+        buffer = getattr(self.model, "replay_buffer", None)
+        if not isinstance(buffer, ErmrlReplayBuffer):
+            return
+        total = self.model._total_timesteps  # learn()'s, plus num_timesteps when it continues
+        typed = buffer.total_timesteps
+        if typed not in (None, LEARN, total):
+            warnings.warn(f"{type(buffer).__name__}: total_timesteps={typed} replaced by "
+                          f"learn()'s {total}; the schedule follows learn()", UserWarning,
+                          stacklevel=2)
+        buffer.start_learning(self.model.learning_starts, total)
+
+    def _on_step(self) -> bool:
+        return True
