@@ -112,8 +112,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
         raise NotImplementedError
 
     def start_learning(self, learning_starts: int, total_timesteps: int) -> None:
-        """When learn() begins (ermrl's SB3 algorithms, LearnSchedule): T is learn()'s."""
-        self.total_timesteps = total_timesteps
+        """Called by ermrl's SB3 algorithms when learn() begins (PER's beta schedule)."""
 
     # -- SB3's interface -------------------------------------------------------------------------
     @property
