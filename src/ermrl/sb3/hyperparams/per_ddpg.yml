@@ -1,0 +1,30 @@
+# PERDDPG (ermrl.sb3): DDPG with prioritized replay (PERConfig's defaults).
+# The ERM paper's unified settings (docs/algorithms.md): 2x256 ReLU networks, Adam 1e-3,
+# batch 100, a 1e6 buffer, 1e4 uniform-random warm-up steps, one update per env step, 1e6 steps
+# on its four MuJoCo tasks (v5 here, v2 in the paper); `default` serves any other env.
+# Exploration N(0, 0.1^2), the paper's for TD3 and DDPG. T (beta's schedule) is the zoo's.
+#   python -m ermrl.sb3.zoo train --algo per_ddpg --env Hopper-v5
+default: &paper
+  n_timesteps: 1000000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  learning_rate: 0.001
+  batch_size: 100
+  buffer_size: 1000000
+  learning_starts: 10000
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: normal
+  noise_std: 0.1
+HalfCheetah-v5: *paper
+Hopper-v5: *paper
+Walker2d-v5: *paper
+Swimmer-v5: *paper
+# A quick check on Pendulum-v1: 10,000 steps, 64x64 networks, 1,000 warm-up steps.
+Pendulum-v1:
+  <<: *paper
+  n_timesteps: 10000
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  learning_starts: 1000

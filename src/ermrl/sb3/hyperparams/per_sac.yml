@@ -1,0 +1,30 @@
+# PERSAC (ermrl.sb3): SAC with prioritized replay (PERConfig's defaults).
+# The ERM paper's unified settings (docs/algorithms.md): 2x256 ReLU networks, Adam 1e-3,
+# batch 100, a 1e6 buffer, 1e4 uniform-random warm-up steps, one update per env step, 1e6 steps
+# on its four MuJoCo tasks (v5 here, v2 in the paper); `default` serves any other env.
+# T (beta's schedule) is the zoo's n_timesteps or -n.
+#   python -m ermrl.sb3.zoo train --algo per_sac --env Hopper-v5
+default: &paper
+  n_timesteps: 1000000
+  policy: MlpPolicy
+  policy_kwargs: "dict(net_arch=[256, 256])"
+  learning_rate: 0.001
+  batch_size: 100
+  buffer_size: 1000000
+  learning_starts: 10000
+  gamma: 0.99
+  tau: 0.005
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: auto
+  target_entropy: auto
+HalfCheetah-v5: *paper
+Hopper-v5: *paper
+Walker2d-v5: *paper
+Swimmer-v5: *paper
+# A quick check on Pendulum-v1: 10,000 steps, 64x64 networks, 1,000 warm-up steps.
+Pendulum-v1:
+  <<: *paper
+  n_timesteps: 10000
+  policy_kwargs: "dict(net_arch=[64, 64])"
+  learning_starts: 1000
