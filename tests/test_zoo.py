@@ -6,6 +6,7 @@ TimeLimit for the whole process, which the other tests in this worker must not s
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import pickle
 import subprocess
@@ -15,7 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("rl_zoo3")
+# find_spec, not importorskip: importing rl_zoo3 here would patch this worker's TimeLimit
+if importlib.util.find_spec("rl_zoo3") is None:
+    pytest.skip("RL Zoo is not installed (the test extra has it)", allow_module_level=True)
 torch = pytest.importorskip("torch")
 
 from ermrl.sb3 import ERMTD3, LinearReplayBuffer  # noqa: E402
@@ -72,6 +75,7 @@ def test_zoo_buffer_route_takes_t_from_n_and_enjoys(tmp_path, capsys):
     LearnSchedule (the file types no T), and the stock `rl_zoo3.enjoy` plays the model."""
     main(["hyperparams", "td3_ere"])
     conf = capsys.readouterr().out.strip()
+    assert "rl_zoo3" not in sys.modules  # `hyperparams` left this worker's gymnasium alone
     out = train(tmp_path, "--algo", "td3", "--conf-file", conf, *TINY)
     assert "Applying normal noise with std 0.1" in out
     run = tmp_path / "logs" / "td3" / "Pendulum-v1_1"
