@@ -110,6 +110,8 @@ def buffer_settings(owner: str, kind: str, group: tuple[str, type] | None,
         if value is None or isinstance(value, dict):
             value = {**defaults, **(value or {})}
         settings[option] = config_of(owner, option, config, value)
-    check_like_cli(owner, replay=kind, batch_size=batch_size,
-                   total_timesteps=given.get("total_timesteps"), seed=given.get("seed"), **settings)
+    # 'learn': T is learn()'s, told by ermrl.sb3.schedule.LearnSchedule, so nothing to check yet
+    total = None if given.get("total_timesteps") == "learn" else given.get("total_timesteps")
+    check_like_cli(owner, replay=kind, batch_size=batch_size, total_timesteps=total,
+                   seed=given.get("seed"), **settings)
     return settings
