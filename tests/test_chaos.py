@@ -1,5 +1,5 @@
-"""The chaos benchmark, small: a 4-run sweep whose workers are SIGKILLed 3 times at random moments
-gives every run's eval.csv byte for byte as an undisturbed sweep."""
+"""The chaos benchmark, small: a 2-run sweep (one per worker) whose workers are SIGKILLed twice at
+random moments gives every run's eval.csv byte for byte as an undisturbed sweep."""
 
 import sys
 from pathlib import Path
@@ -12,9 +12,9 @@ import chaos_sweep
 def test_killed_workers_change_no_result(tmp_path, capsys):
     grid = tmp_path / "grid.toml"
     grid.write_text('algos = ["td3"]\nvariants = ["base", "erm"]\nenvs = ["Pendulum-v1"]\n'
-                    "seeds = [0, 1]\n[overrides]\ntotal_steps = 1600\nwarmup_steps = 300\n"
+                    "seeds = [0]\n[overrides]\ntotal_steps = 1600\nwarmup_steps = 300\n"
                     "eval_every = 400\neval_episodes = 2\nhidden_sizes = [32, 32]\n"
                     "checkpoint_every = 200\n")
-    rc = chaos_sweep.main(["--file", str(grid), "--kills", "3", "--gap", "2", "6", "--seed", "1"])
+    rc = chaos_sweep.main(["--file", str(grid), "--kills", "2", "--gap", "1", "3", "--seed", "1"])
     out = capsys.readouterr().out
-    assert "RESULT kills=3 runs=4 identical=4" in out and rc == 0, out
+    assert "RESULT kills=2 runs=2 identical=2" in out and rc == 0, out

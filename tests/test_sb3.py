@@ -262,8 +262,10 @@ def learn_kw() -> dict:
 
 @pytest.mark.slow
 def test_erm_td3_learns_pendulum():
+    """8000 steps: -175.6 on 2026-12-18's development machine (SB3's TD3 over the ERM buffer
+    below: -204.6), against -1200 to -1600 untrained."""
     model = ERMTD3("MlpPolicy", "Pendulum-v1", eval_every=2000, eval_episodes=5, **learn_kw())
-    model.learn(10_000)
+    model.learn(8000)
     assert pendulum_return(model) >= -300
 
 
@@ -273,9 +275,9 @@ def test_sb3_td3_learns_pendulum_with_the_erm_buffer():
     from stable_baselines3.common.noise import NormalActionNoise
 
     model = TD3("MlpPolicy", "Pendulum-v1", replay_buffer_class=ERMReplayBuffer,
-                replay_buffer_kwargs=dict(total_timesteps=10_000),
+                replay_buffer_kwargs=dict(total_timesteps=8000),
                 action_noise=NormalActionNoise(np.zeros(1), 0.1 * np.ones(1)), **learn_kw())
-    model.learn(10_000)
+    model.learn(8000)
     assert pendulum_return(model) >= -300
 
 

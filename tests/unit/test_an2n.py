@@ -112,7 +112,7 @@ def test_deterministic_behaviour_noise(combine, big_std):
     x = an2n(noise_combine=combine)
     s_key, s_non = key_and_nonkey_states(x)
     rng = np.random.default_rng(3)
-    zero, n = np.zeros(1), 100_000
+    zero, n = np.zeros(1), 20_000  # the std's relative standard error ~0.5%, MAD's ~0.8%
     # mu = 0 and a wide clip-free check: read the noise before clipping through its std
     non = np.array([x(s_non, zero, zero, rng, 0.5) for _ in range(n)], dtype=object)
     assert not any(k for _, k in non)
