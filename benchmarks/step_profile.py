@@ -52,7 +52,7 @@ def profile(algo: str, steps: int, replay: str = "uniform") -> tuple[float, dict
             c = clock()
             nxt, reward, terminated, truncated = r.transition(action)
             d = clock()
-            r.store(action, reward, nxt, terminated, key)
+            r.store(action, reward, nxt, terminated, key, truncated)
             e = clock()
             r.advance(reward, nxt, terminated or truncated)
             f = clock()

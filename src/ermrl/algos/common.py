@@ -84,9 +84,13 @@ def soft_update(target: Params, online: Params, tau: float) -> Params:
 
 
 def td_target(reward: jax.Array, terminated: jax.Array, next_value: jax.Array,
-              gamma: float) -> jax.Array:
-    """y = r + gamma * (1 - terminated) * V(s'); truncated steps have terminated = 0."""
-    return jax.lax.stop_gradient(reward + gamma * (1.0 - terminated) * next_value)
+              gamma: float, discount: jax.Array | None = None) -> jax.Array:
+    """y = r + gamma * (1 - terminated) * V(s'); truncated steps have terminated = 0. An n-step
+    batch's per-row `discount` (gamma^n') stands in for gamma; without one the expression is
+    the one-step one, unchanged, so a one-step run compiles to the same computation."""
+    if discount is None:
+        return jax.lax.stop_gradient(reward + gamma * (1.0 - terminated) * next_value)
+    return jax.lax.stop_gradient(reward + discount * (1.0 - terminated) * next_value)
 
 
 def adam_step(opt: optax.GradientTransformation, grads: Params, opt_state: Any,

@@ -54,9 +54,9 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         return DDPGState(pa, pc, copy_tree(pa), copy_tree(pc), opt.init(pa), opt.init(pc), key)
 
     def update(s: DDPGState, b: Any) -> tuple[DDPGState, dict, jax.Array]:
-        # y = r + gamma * not_done * Q'(s', mu'(s'))
+        # y = r + gamma * not_done * Q'(s', mu'(s')), gamma^n' for n-step rows
         q_next = critic.values(s.critic_target, b.next_obs, actor.apply(s.actor_target, b.next_obs))
-        y = td_target(b.reward, b.terminated, q_next[0], cfg.gamma)
+        y = td_target(b.reward, b.terminated, q_next[0], cfg.gamma, b.discount)
 
         def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
             q = critic.values(p, b.obs, b.action)

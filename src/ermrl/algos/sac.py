@@ -53,9 +53,10 @@ def sample_action(mean: jax.Array, log_std: jax.Array, key: jax.Array
 
 
 def soft_target(reward: jax.Array, terminated: jax.Array, q_next: jax.Array, logp_next: jax.Array,
-                alpha: jax.Array, gamma: float) -> jax.Array:
-    """y = r + gamma * not_done * (min_j Q'_j(s', a') - alpha * log pi(a'|s'))."""
-    return td_target(reward, terminated, q_next.min(axis=0) - alpha * logp_next, gamma)
+                alpha: jax.Array, gamma: float, discount: jax.Array | None = None) -> jax.Array:
+    """y = r + gamma * not_done * (min_j Q'_j(s', a') - alpha * log pi(a'|s')); an n-step row's
+    gamma^n' in place of gamma."""
+    return td_target(reward, terminated, q_next.min(axis=0) - alpha * logp_next, gamma, discount)
 
 
 def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
@@ -80,7 +81,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         alpha = jnp.exp(s.log_alpha) if auto else jnp.float32(c.alpha)
         a_next, logp_next = sample_action(*actor.apply(s.actor, b.next_obs), k_next)
         q_next = critic.values(s.critic_target, b.next_obs, a_next)
-        y = soft_target(b.reward, b.terminated, q_next, logp_next, alpha, cfg.gamma)
+        y = soft_target(b.reward, b.terminated, q_next, logp_next, alpha, cfg.gamma, b.discount)
 
         def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
             q = critic.values(p, b.obs, b.action)

@@ -69,7 +69,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
                                         c.target_noise, c.noise_clip)
         # Clipped double Q: the smaller of the twin target critics.
         q_next = critic.values(s.critic_target, b.next_obs, a_next).min(axis=0)
-        y = td_target(b.reward, b.terminated, q_next, cfg.gamma)
+        y = td_target(b.reward, b.terminated, q_next, cfg.gamma, b.discount)
 
         def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
             q = critic.values(p, b.obs, b.action)

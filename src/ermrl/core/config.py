@@ -109,6 +109,10 @@ class RunConfig:
     """Adam learning rate of actor, critics and SAC temperature."""
     gamma: float = checked(0.99, UNIT)
     """Discount."""
+    n_step: int = checked(1, POSITIVE)
+    """n-step returns: each stored transition sums up to this many rewards, cut at an episode's
+    end (terminal or time limit), and bootstraps with gamma^n' (every replay; docs/replay.md).
+    1: one-step transitions, as the paper."""
     tau: float = checked(0.005, within(0, 1, "("))
     """Soft target update rate."""
     update_every: int = checked(1, POSITIVE)

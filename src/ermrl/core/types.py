@@ -20,6 +20,10 @@ class Transition(NamedTuple):
     """True only for a true terminal: a time-limit truncation stores False, so it bootstraps."""
     key: bool = False
     """AN2N flagged the step key: ERM stores it in its key buffer; the other replays ignore it."""
+    truncated: bool = False
+    """The episode ended here without a terminal (a time limit): an n-step sum stops here too."""
+    discount: float | None = None
+    """gamma^n' of an n-step transition (replay/nstep.py); None: one step, the learner's gamma."""
 
 
 class Batch(NamedTuple):
@@ -36,6 +40,15 @@ class Batch(NamedTuple):
     terminated: np.ndarray
     weight: np.ndarray | None = None
     """Importance-sampling weights (PER); None means every row counts the same."""
+    discount: np.ndarray | None = None
+    """Each row's bootstrap discount gamma^n' (n-step returns); None: the learner's gamma, so
+    one-step batches reach the jitted update exactly as they always have."""
+
+    @classmethod
+    def concat(cls, parts: list[Batch]) -> Batch:
+        """The rows of `parts` in order; an optional column stays None only where every part
+        lacks it."""
+        return cls(*(None if cols[0] is None else np.concatenate(cols) for cols in zip(*parts)))
 
 
 class Sample(NamedTuple):

@@ -2,7 +2,8 @@
 newest transition appended). A sampler is a rank function (uniform, linear) or a stateful
 `Sampler` (PER and LAP: `PrioritySampler`; ERE: `RecentSampler`), under one `SingleReplay` or
 under each of ERM's two buffers (`erm.within_buffer`: uniform, linear, per, lap). `make_replay`
-builds from the settings groups (`ReplaySettings`), not a whole RunConfig.
+builds from the settings groups (`ReplaySettings`), not a whole RunConfig; with n_step > 1 any
+of them is fed n-step transitions (`NStepReplay`, nstep.py).
 
 Every replay has `add(Transition)`, `sample(n, rng, progress) -> Sample`, `update_priorities(
 slots, td_abs)` (a no-op unless `prioritised`), `state()`/`restore()` and `len()`.
@@ -15,6 +16,7 @@ from typing import NamedTuple
 from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig, RunConfig
 from ermrl.core.types import Replay, Transition
 from ermrl.replay.dual import DualReplay, key_count, key_fraction
+from ermrl.replay.nstep import NStep, NStepReplay
 from ermrl.replay.prioritized import (
     PrioritySampler,
     annealed_beta,
@@ -40,11 +42,15 @@ class ReplaySettings(NamedTuple):
     lap: LAPConfig = LAPConfig()
     ere: EREConfig = EREConfig()
     cer: CERConfig = CERConfig()
+    n_step: int = 1
+    """Steps summed per stored transition (1: one-step transitions, no wrapper)."""
+    gamma: float = 0.99
+    """The discount the n-step sums and their gamma^n' use (the learner's)."""
 
     @classmethod
     def of(cls, cfg: RunConfig) -> ReplaySettings:
         return cls(cfg.buffer_size, cfg.warmup_steps / cfg.total_steps, cfg.erm, cfg.per, cfg.lap,
-                   cfg.ere, cfg.cer)
+                   cfg.ere, cfg.cer, cfg.n_step, cfg.gamma)
 
 
 def sampler(kind: str, capacity: int, s: ReplaySettings) -> Sampler | RankFn:
@@ -75,8 +81,13 @@ def erm_replay(obs_dim: int, act_dim: int, s: ReplaySettings,
 
 def make_replay(kind: str, obs_dim: int, act_dim: int, s: ReplaySettings | None = None) -> Replay:
     """The replay that `kind` (RunConfig.replay) names, from its settings groups (default:
-    every group's defaults)."""
+    every group's defaults), fed n-step transitions when s.n_step > 1."""
     s = ReplaySettings() if s is None else s
+    replay = one_step_replay(kind, obs_dim, act_dim, s)
+    return replay if s.n_step == 1 else NStepReplay(replay, s.n_step, s.gamma)
+
+
+def one_step_replay(kind: str, obs_dim: int, act_dim: int, s: ReplaySettings) -> Replay:
     if kind == "erm":
         return erm_replay(obs_dim, act_dim, s)
     storage = Storage(s.buffer_size, obs_dim, act_dim)
@@ -95,6 +106,8 @@ __all__ = [
     "SAMPLERS",
     "CombinedReplay",
     "DualReplay",
+    "NStep",
+    "NStepReplay",
     "PrioritySampler",
     "RankFn",
     "RankSampler",

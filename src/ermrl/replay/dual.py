@@ -93,16 +93,14 @@ class DualReplay(LoopHooks):
 
     def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
         n1 = key_count(self.cfg, progress, n, len(self.key), len(self.non))
-        parts, slots, weights = [], [], []
+        parts, slots = [], []
         for store, sampler, m, offset in ((self.key, self.samplers[0], n1, 0),
                                           (self.non, self.samplers[1], n - n1, self.key.capacity)):
             if m > 0:
                 got, w = sampler.sample(store, m, rng, progress)
                 slots.append(got + offset)
-                parts.append(store.gather_slots(got))
-                weights.append(w)
-        batch = Batch(*(np.concatenate(cols) for cols in zip(*(p[:5] for p in parts))),
-                      weight=None if weights[0] is None else np.concatenate(weights))
+                parts.append(store.gather_slots(got)._replace(weight=w))
+        batch = Batch.concat(parts)
         mask = np.zeros(n, bool)
         mask[:n1] = True
         self.key_batch.append(float(mask.mean()))

@@ -83,11 +83,10 @@ class CombinedReplay(LoopHooks):
         newest = store.slots(np.zeros(1, np.int64))
         rest = self.base.sample(n if self.extra else n - 1, rng, progress)
         last = store.gather_slots(newest)
-        cols = [np.concatenate([a, b]) for a, b in zip(rest.batch[:5], last[:5])]
-        w = rest.batch.weight
-        weight = None if w is None else np.append(w, np.float32(1.0))
+        if rest.batch.weight is not None:
+            last = last._replace(weight=np.ones(1, np.float32))
         index = np.concatenate([rest.index, newest])
-        return Sample(Batch(*cols, weight), index, np.zeros(len(index), bool))
+        return Sample(Batch.concat([rest.batch, last]), index, np.zeros(len(index), bool))
 
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
         self.base.update_priorities(index, td_abs)

@@ -9,6 +9,9 @@ to another buffer); only the others (episode ends, ERM's switches between its tw
 the newest transition, whose successor is not known yet) keep their next observation in a small
 side ring, `ends`, which grows as needed. 1M HalfCheetah transitions take ~105 MB instead of
 ~168 MB (docs/performance.md).
+
+n-step transitions (replay/nstep.py) bring a discount each: the column is made with the first
+of them, so a one-step storage holds, checkpoints and gathers exactly what it always has.
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ class Storage:
         self.action = np.zeros((capacity, act_dim), np.float32)
         self.reward = np.zeros((capacity,), np.float32)
         self.terminated = np.zeros((capacity,), np.uint8)
+        self.discount: np.ndarray | None = None  # gamma^n' per row, made by the first n-step add
         # -1: the next observation is obs[slot + 1]; else the serial of its row in `ends`
         self.end = np.full((capacity,), -1, np.int64)
         self.ends = np.zeros((16, obs_dim), np.float32)
@@ -42,7 +46,8 @@ class Storage:
     @property
     def nbytes(self) -> int:
         return sum(a.nbytes for a in (self.obs, self.action, self.reward, self.terminated,
-                                      self.end, self.ends))
+                                      self.end, self.ends)) + (
+            0 if self.discount is None else self.discount.nbytes)
 
     def add(self, tr: Transition) -> None:
         i = self.ptr
@@ -58,6 +63,10 @@ class Storage:
         self.action[i] = tr.action
         self.reward[i] = tr.reward
         self.terminated[i] = tr.terminated
+        if tr.discount is not None:
+            if self.discount is None:
+                self.discount = np.zeros((self.capacity,), np.float32)
+            self.discount[i] = tr.discount
         self.end[i] = self._push_end(tr.next_obs)
         self.ptr = (i + 1) % self.capacity
         self.count += 1
@@ -78,14 +87,21 @@ class Storage:
         first) and the counters."""
         n = len(self)
         live = np.arange(self.ends_lo, self.ends_hi)
-        return {"obs": self.obs[:n], "action": self.action[:n], "reward": self.reward[:n],
-                "terminated": self.terminated[:n], "end": self.end[:n],
-                "ends": self.ends[live % len(self.ends)], "ends_lo": self.ends_lo,
-                "ptr": self.ptr, "count": self.count}
+        s = {"obs": self.obs[:n], "action": self.action[:n], "reward": self.reward[:n],
+             "terminated": self.terminated[:n], "end": self.end[:n],
+             "ends": self.ends[live % len(self.ends)], "ends_lo": self.ends_lo,
+             "ptr": self.ptr, "count": self.count}
+        if self.discount is not None:
+            s["discount"] = self.discount[:n]
+        return s
 
     def restore(self, s: dict) -> None:
         n = len(s["reward"])
-        for k in ("obs", "action", "reward", "terminated", "end"):
+        columns = ["obs", "action", "reward", "terminated", "end"]
+        if "discount" in s:
+            self.discount = np.zeros((self.capacity,), np.float32)
+            columns.append("discount")
+        for k in columns:
             getattr(self, k)[:n] = s[k]
         self.ptr, self.count = int(s["ptr"]), int(s["count"])
         self.ends_lo = int(s["ends_lo"])
@@ -108,4 +124,5 @@ class Storage:
         if stored.any():
             next_obs[stored] = self.ends[end[stored] % len(self.ends)]
         return Batch(self.obs[s], self.action[s], self.reward[s], next_obs,
-                     self.terminated[s].astype(np.float32))
+                     self.terminated[s].astype(np.float32),
+                     discount=None if self.discount is None else self.discount[s])

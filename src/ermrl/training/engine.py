@@ -101,9 +101,9 @@ class Engine:
         return next_obs, float(reward), bool(terminated), bool(truncated)
 
     def store(self, action: np.ndarray, reward: float, next_obs: np.ndarray, terminated: bool,
-              key: bool) -> None:
-        # Truncation stores the real final observation and terminated = 0, so it bootstraps.
-        self.replay.add(Transition(self.obs, action, reward, next_obs, terminated, key))
+              key: bool, truncated: bool = False) -> None:
+        # A truncation stores its real final obs and terminated = 0 (it bootstraps): n-step sums end
+        self.replay.add(Transition(self.obs, action, reward, next_obs, terminated, key, truncated))
 
     def advance(self, reward: float, next_obs: np.ndarray, episode_end: bool) -> None:
         self.ep_return += reward
@@ -118,7 +118,7 @@ class Engine:
     def env_step(self, t: int) -> None:
         action, key = self.act(t)
         next_obs, reward, terminated, truncated = self.transition(action)
-        self.store(action, reward, next_obs, terminated, key)
+        self.store(action, reward, next_obs, terminated, key, truncated)
         self.advance(reward, next_obs, terminated or truncated)
 
     def step(self, t: int) -> None:
