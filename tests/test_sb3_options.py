@@ -48,7 +48,7 @@ HUGE = 10**12
      "ERMReplayBuffer: total_timesteps must be int, got '9'"),
     (ERMReplayBuffer, dict(totl_timesteps=9),
      "ERMReplayBuffer has no option totl_timesteps (did you mean total_timesteps?); "
-     "it takes erm, total_timesteps, seed"),
+     "it takes erm, total_timesteps, seed, n_steps, gamma"),
     (ERMReplayBuffer, dict(total_timesteps=9, erm=dict(prt_strat=0.3)),
      "ERMReplayBuffer: erm (an ERMConfig) has no field prt_strat (did you mean prt_start?); "
      "it takes two_buffers, within_buffer, key_capacity, non_capacity, prt_start, prt_end, "
@@ -85,7 +85,7 @@ def test_buffer_options_are_refused_as_the_cli_refuses_them(cls, options, messag
      "PrioritizedReplayBuffer: per.alpha must be float, got '0.6'"),
     (lambda: PERTD3("MlpPolicy", "NoSuchEnv-v0", replay_buffer_kwargs=dict(alpah=0.6)),
      "PrioritizedReplayBuffer has no option alpah (did you mean per=dict(alpha=...)?); it takes "
-     "per, total_timesteps, seed"),
+     "per, total_timesteps, seed, n_steps, gamma"),
 ])
 def test_algorithm_options_are_refused_before_the_env_is_made(make, message):
     """The env id does not exist: a refusal that names the option came before SB3 made it."""

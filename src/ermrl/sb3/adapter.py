@@ -12,7 +12,9 @@ the same classes. What a buffer cannot know by itself comes from outside:
 - importance weights and TD errors (PER, LAP): only `PERTD3`/`PERSAC`/`PERDDPG` use them, so
   these buffers refuse to be built by any other algorithm;
 - the algorithm's batch size: read off the algorithm that builds or samples the buffer (sbx
-  asks for all of train()'s mini-batches in one call).
+  asks for all of train()'s mini-batches in one call), and its gamma, for n-step returns
+  (`n_steps=`, SB3's NStepReplayBuffer's semantics: replay/nstep.py folds each env's steps
+  and the samples carry SB3's `discounts`).
 """
 
 from __future__ import annotations
@@ -28,7 +30,8 @@ from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from ermrl.core.types import Batch, Sample, Transition
-from ermrl.sb3.options import buffer_settings
+from ermrl.replay import NStep
+from ermrl.sb3.options import buffer_settings, n_step_gamma
 
 PRIORITISED_ALGOS = "ermrl.sb3.PERTD3, PERSAC or PERDDPG"
 LEARN = "learn"  # total_timesteps=LEARN: learn()'s T, told by ermrl.sb3.schedule.LearnSchedule
@@ -63,18 +66,21 @@ class ErmrlReplayBuffer(ReplayBuffer):
     group_defaults: ClassVar[dict[str, Any]] = {}  # where ermrl.sb3's differ from ermrl's
     needs_progress = False  # does sampling depend on t/T?
     needs_algorithm: str | None = None  # which algorithms can serve it (None: any)
+    nstep: list[NStep] | None = None  # n_steps > 1: each env's own (on the class for old pickles)
 
     def __init__(
         self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
         device: th.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True, *, total_timesteps: int | str | None = None,
         seed: int | None = None, algorithm: str | None = None, priorities: bool = False,
-        **kwargs: Any,
+        n_steps: int = 1, gamma: float | None = None, **kwargs: Any,
     ) -> None:
         name = type(self).__name__
         builder = _algorithm_of(sys._getframe(1))
-        settings = self.checked_options(dict(kwargs, total_timesteps=total_timesteps, seed=seed),
+        settings = self.checked_options(dict(kwargs, total_timesteps=total_timesteps, seed=seed,
+                                             n_steps=n_steps, gamma=gamma),
                                         batch_size=getattr(builder, "batch_size", None))
+        self.n_steps, self.gamma = n_steps, n_step_gamma(name, n_steps, gamma, builder)
         if not isinstance(observation_space, spaces.Box):
             raise ValueError(f"{name} needs a Box observation space, got {observation_space}; "
                              "flatten Dict observations (gymnasium's FlattenObservation)")
@@ -105,6 +111,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
         self.rng = np.random.default_rng(np.random.randint(2**31) if seed is None else seed)
         self.obs_dim = int(np.prod(self.obs_shape))
         self.replay = self._make(buffer_size, self.obs_dim, self.action_dim, **settings)
+        self.nstep = [NStep(n_steps, self.gamma) for _ in range(n_envs)] if n_steps > 1 else None
         self.added = 0  # transitions added (all envs)
         self.next_keys: np.ndarray | None = None  # set by AN2N before each add
         self.last_index = self.last_from_key = self.last_weights = None
@@ -155,8 +162,10 @@ class ErmrlReplayBuffer(ReplayBuffer):
             # A time limit is not a terminal: store terminated = False and bootstrap through it.
             cut = self.handle_timeout_termination and infos[i].get("TimeLimit.truncated", False)
             key = bool(keys[i]) if keys is not None else bool(infos[i].get("erm_key", False))
-            self.replay.add(Transition(obs[i], action[i], float(reward[i]), next_obs[i],
-                                       bool(done[i]) and not cut, key))
+            tr = Transition(obs[i], action[i], float(reward[i]), next_obs[i],
+                            bool(done[i]) and not cut, key, bool(done[i]) and cut)
+            for ready in [tr] if self.nstep is None else self.nstep[i].push(tr):
+                self.replay.add(ready)
             self.on_add(bool(done[i]))
         self.added += n
         self.pos = (self.pos + 1) % self.buffer_size  # SB3's per-env cursor, for its own checks
@@ -178,7 +187,9 @@ class ErmrlReplayBuffer(ReplayBuffer):
         next_obs = self._normalize_obs(b.next_obs.reshape(shape), env)
         reward = self._normalize_reward(b.reward[:, None], env)
         data = (obs, b.action, next_obs, b.terminated[:, None], reward)
-        return ReplayBufferSamples(*(self.to_torch(np.asarray(x, np.float32)) for x in data))
+        # n-step: SB3's algorithms bootstrap with `discounts` in place of their gamma
+        return ReplayBufferSamples(*(self.to_torch(np.asarray(x, np.float32)) for x in data),
+                                   None if b.discount is None else self.to_torch(b.discount[:, None]))
 
     def _draw(self, n: int, algorithm: BaseAlgorithm | None) -> Sample:
         """One mini-batch per update. SB3 asks for each update's batch_size rows; sbx asks once
@@ -193,10 +204,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
             self.replay.train_row()  # SB3 logs no train.csv: the replay's window is dropped
         if updates == 1:
             return parts[0]
-        weights = [p.batch.weight for p in parts]
-        batch = Batch(*(np.concatenate(c) for c in zip(*(p.batch[:5] for p in parts))),
-                      weight=None if weights[0] is None else np.concatenate(weights))
-        return Sample(batch, np.concatenate([p.index for p in parts]),
+        return Sample(Batch.concat([p.batch for p in parts]), np.concatenate([p.index for p in parts]),
                       np.concatenate([p.from_key for p in parts]))
 
     def update_priorities(self, td_abs: np.ndarray) -> None:

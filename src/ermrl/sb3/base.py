@@ -7,7 +7,7 @@ import inspect
 from typing import Any, ClassVar
 
 from ermrl.sb3.adapter import ErmrlReplayBuffer
-from ermrl.sb3.options import unknown
+from ermrl.sb3.options import OptionError, unknown
 
 
 class _Ermrl:
@@ -24,8 +24,20 @@ class _Ermrl:
         kwargs.setdefault("replay_buffer_class", self.default_buffer)
         cls = kwargs["replay_buffer_class"]
         if isinstance(cls, type) and issubclass(cls, ErmrlReplayBuffer):
-            cls.checked_options(kwargs.get("replay_buffer_kwargs") or {}, kwargs.get("batch_size"))
+            cls.checked_options(self._buffer_kwargs(kwargs.get("replay_buffer_kwargs") or {},
+                                                    kwargs.get("n_steps", 1)),
+                                kwargs.get("batch_size"))
         super().__init__(policy, env, *args, **kwargs)
+
+    def _buffer_kwargs(self, given: dict[str, Any], n_steps: int) -> dict[str, Any]:
+        """SB3 sets n-step returns up only for its own buffer (`n_steps=` of the algorithm);
+        ermrl's buffers take them from it too, unless replay_buffer_kwargs says otherwise."""
+        if n_steps == 1:
+            return given
+        if given.get("n_steps", n_steps) != n_steps:
+            raise OptionError(f"{type(self).__name__}: n_steps={n_steps} and replay_buffer_kwargs' "
+                              f"n_steps={given['n_steps']} differ; give one of them")
+        return {**given, "n_steps": n_steps}
 
     @classmethod
     def _sb3_class(cls) -> type:
@@ -46,10 +58,17 @@ class _Ermrl:
 
     def _setup_model(self) -> None:
         cls = self.replay_buffer_class
-        if cls is not None and issubclass(cls, ErmrlReplayBuffer):
-            self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, **self.serves,
-                                         "algorithm": type(self).__name__}
-        super()._setup_model()
+        if cls is None or not issubclass(cls, ErmrlReplayBuffer):
+            super()._setup_model()
+            return
+        self.replay_buffer_kwargs = {**self._buffer_kwargs(self.replay_buffer_kwargs, self.n_steps),
+                                     **self.serves, "algorithm": type(self).__name__}
+        # SB3 warns that a custom buffer ignores n_steps; this one has just been given it.
+        n_steps, self.n_steps = self.n_steps, 1
+        try:
+            super()._setup_model()
+        finally:
+            self.n_steps = n_steps
 
     def learn(self, total_timesteps: int, *args: Any, **kwargs: Any) -> Any:
         # SB3's TD3/SAC/DDPG name their TensorBoard run after themselves ("TD3_1"); ours are

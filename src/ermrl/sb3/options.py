@@ -20,7 +20,8 @@ from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
 
 # RunConfig's names for the options ermrl.sb3 spells otherwise (the rest are spelt alike).
-RUN_FIELD = {"total_timesteps": "total_steps"}
+RUN_FIELD = {"total_timesteps": "total_steps", "n_steps": "n_step"}
+BUFFER_OPTIONS = ("total_timesteps", "seed", "n_steps", "gamma")  # every buffer's, besides its group
 SB3_NAME = {v: k for k, v in RUN_FIELD.items()}
 
 
@@ -100,8 +101,8 @@ def buffer_settings(owner: str, kind: str, group: tuple[str, type] | None,
     given = {k: v for k, v in options.items() if v is not None}
     inside = {} if group is None else {
         f.name: f"{group[0]}=dict({f.name}=...)" for f in dataclasses.fields(group[1])}
-    unknown(owner, options, [*([group[0]] if group else []), "total_timesteps", "seed"],
-            takes=None if group else "total_timesteps, seed (and SB3's buffer arguments)",
+    unknown(owner, options, [*([group[0]] if group else []), *BUFFER_OPTIONS],
+            takes=None if group else f"{', '.join(BUFFER_OPTIONS)} (and SB3's buffer arguments)",
             nested=inside)
     settings = {}
     if group is not None:
@@ -113,5 +114,17 @@ def buffer_settings(owner: str, kind: str, group: tuple[str, type] | None,
     # 'learn': T is learn()'s, told by ermrl.sb3.schedule.LearnSchedule, so nothing to check yet
     total = None if given.get("total_timesteps") == "learn" else given.get("total_timesteps")
     check_like_cli(owner, replay=kind, batch_size=batch_size, total_timesteps=total,
-                   seed=given.get("seed"), **settings)
+                   seed=given.get("seed"), n_steps=given.get("n_steps"),
+                   gamma=given.get("gamma"), **settings)
     return settings
+
+
+def n_step_gamma(owner: str, n_steps: int, gamma: float | None, algorithm: Any) -> float:
+    """The discount of a buffer's n-step sums: its own, else the building algorithm's, else
+    SB3's 0.99. The algorithm bootstraps with the buffer's gamma^n', so a buffer's gamma that is
+    not the algorithm's would mix two discounts in one target: refused."""
+    theirs = getattr(algorithm, "gamma", None)
+    if n_steps > 1 and gamma is not None and theirs is not None and gamma != theirs:
+        raise OptionError(f"{owner}: gamma={gamma} is not {type(algorithm).__name__}'s "
+                          f"gamma={theirs}; leave it out (the algorithm's is taken)")
+    return gamma if gamma is not None else theirs if theirs is not None else 0.99

@@ -30,6 +30,12 @@ def prioritised_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], targe
     return per_row.mean(dim=0).sum()
 
 
+def discount(algorithm: Any, data: Any) -> Any:
+    """An n-step sample's gamma^n' (SB3's `discounts`), else the algorithm's gamma, as SB3's own
+    train() takes them."""
+    return algorithm.gamma if data.discounts is None else data.discounts
+
+
 class _Prioritised(_Ermrl):
     default_buffer = PrioritizedReplayBuffer
     # it applies the weights and sends back the TD errors
@@ -44,7 +50,7 @@ class _Prioritised(_Ermrl):
 
 class _PrioritisedTD3(_Prioritised):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3.train with `prioritised_critic_loss` (n-step discounts are not offered)."""
+        """SB3's TD3.train with `prioritised_critic_loss`."""
         self.replay_buffer.progress = 1.0 - self._current_progress_remaining
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -58,7 +64,7 @@ class _PrioritisedTD3(_Prioritised):
                 next_a = (self.actor_target(data.next_observations) + noise).clamp(-1, 1)
                 next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values
-                y = data.rewards + (1 - data.dones) * self.gamma * next_q
+                y = data.rewards + (1 - data.dones) * discount(self, data) * next_q
             loss = prioritised_critic_loss(self.replay_buffer,
                                            self.critic(data.observations, data.actions), y)
             critic_losses.append(loss.item())
@@ -119,7 +125,7 @@ class PERSAC(_Prioritised, SAC):
                 next_a, next_logp = self.actor.action_log_prob(data.next_observations)
                 next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_logp.reshape(-1, 1)
-                y = data.rewards + (1 - data.dones) * self.gamma * next_q
+                y = data.rewards + (1 - data.dones) * discount(self, data) * next_q
             loss = 0.5 * prioritised_critic_loss(self.replay_buffer,
                                                  self.critic(data.observations, data.actions), y)
             critic_losses.append(loss.item())
