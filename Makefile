@@ -36,7 +36,7 @@ demo: $(DEMO_STAMP)
 	$(BIN)/ermrl report runs/quick --out runs/quick/report
 
 test: $(TEST_STAMP)
-	$(BIN)/python -m pytest -n 2 -q --durations=10
+	$(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=10
 
 # ruff, and no Python file over 400 lines (a module that long is doing two things).
 lint: $(TEST_STAMP)
