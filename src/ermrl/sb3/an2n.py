@@ -58,7 +58,8 @@ class _AN2N(_Ermrl):
     def _setup_model(self) -> None:
         name = type(self).__name__
         if self.action_noise is not None:
-            raise ValueError(f"{name} explores with AN2N (an2n=...): leave action_noise unset")
+            raise ValueError(f"{name} explores with AN2N (an2n=...): leave action_noise unset "
+                             "(in an RL Zoo hyperparameter file: no noise_type or noise_std)")
         if getattr(self, "use_sde", False):
             raise ValueError(f"{name} scales SAC's own spread; gSDE (use_sde=True) is not supported")
         if self._vec_normalize_env is not None:
