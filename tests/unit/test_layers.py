@@ -18,7 +18,7 @@ MAX_MODULE, MAX_CLASS = 300, 160
 def layer_table() -> list[list[str]]:
     """The packages of each row of architecture.md's layer table, top row first."""
     text = (ROOT / "docs/architecture.md").read_text()
-    table = text.split("<!-- layers -->")[1]
+    table = text.split("<!-- layers -->")[1].split("<!-- /layers -->")[0]
     rows = [line for line in table.splitlines() if line.startswith("| ") and "`ermrl" in line]
     return [re.findall(r"`(ermrl[\w.]*)`", row.split("|")[2]) for row in rows]
 
@@ -47,8 +47,23 @@ def imports(path: Path, known: dict[str, Path]) -> set[str]:
 
 
 def package_of(mod: str, packages: list[str]) -> str | None:
-    hits = [p for p in packages if mod == p or mod.startswith(p + ".")]
+    """The row entry holding `mod`: a sub-package holds its modules; the root `ermrl` holds
+    only its own __init__.py, so a new sub-package belongs to no row until the table names it."""
+    hits = [p for p in packages if mod == p or (p != "ermrl" and mod.startswith(p + "."))]
     return max(hits, key=len) if hits else None
+
+
+def wrong_imports(known: dict[str, Path], rows: list[list[str]]) -> list[str]:
+    row_of = {p: i for i, row in enumerate(rows) for p in row}
+    packages = list(row_of)
+    wrong = []
+    for mod, path in known.items():
+        here = package_of(mod, packages)
+        for target in imports(path, known):
+            there = package_of(target, packages)
+            if there != here and (there is None or row_of[there] <= row_of[here]):
+                wrong.append(f"{mod} ({here}) imports {target} ({there})")
+    return wrong
 
 
 def test_the_table_lists_every_module_once():
@@ -61,17 +76,7 @@ def test_the_table_lists_every_module_once():
 
 
 def test_every_import_points_down():
-    rows = layer_table()
-    row_of = {p: i for i, row in enumerate(rows) for p in row}
-    packages = list(row_of)
-    known = modules()
-    wrong = []
-    for mod, path in known.items():
-        here = package_of(mod, packages)
-        for target in imports(path, known):
-            there = package_of(target, packages)
-            if there != here and row_of[there] <= row_of[here]:
-                wrong.append(f"{mod} ({here}) imports {target} ({there})")
+    wrong = wrong_imports(modules(), layer_table())
     assert not wrong, "imports that do not point down the layer table:\n" + "\n".join(wrong)
 
 
@@ -112,13 +117,16 @@ def test_sizes():
     assert not too_long, f"over {MAX_MODULE} lines a module or {MAX_CLASS} a class: {too_long}"
 
 
-def test_the_checker_catches_an_upward_import(tmp_path):
-    """The rule is not vacuous: a core module importing the training layer is caught."""
-    rows = layer_table()
-    row_of = {p: i for i, row in enumerate(rows) for p in row}
-    bad = tmp_path / "bad.py"
-    bad.write_text("def f():\n    from ermrl.training import loop\n")
-    targets = imports(bad, modules())
-    assert targets == {"ermrl.training.loop"}
-    there = package_of("ermrl.training.loop", list(row_of))
-    assert row_of[there] < row_of["ermrl.core"]
+def test_the_checker_catches_an_upward_a_sideways_and_an_unlisted_import(tmp_path):
+    """The rules are not vacuous: the same check, on the real modules plus three of its own."""
+    known = modules()
+    for name, body in (("up", "def f():\n    from ermrl.training import loop\n"),
+                       ("side", "from ermrl.replay import Storage\n")):
+        (tmp_path / f"{name}.py").write_text(body)
+    known_up = {**known, "ermrl.core.up": tmp_path / "up.py"}
+    known_side = {**known, "ermrl.algos.side": tmp_path / "side.py"}
+    assert wrong_imports(known_up, layer_table()) == [
+        "ermrl.core.up (ermrl.core) imports ermrl.training.loop (ermrl.training)"]
+    assert wrong_imports(known_side, layer_table()) == [
+        "ermrl.algos.side (ermrl.algos) imports ermrl.replay (ermrl.replay)"]
+    assert package_of("ermrl.newpkg.mod", [p for row in layer_table() for p in row]) is None

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ermrl.core.config import RANDOM
 from ermrl.core.errors import ConfigError
 
 FILE = "analysis.json"
@@ -46,7 +47,7 @@ class Analysis:
         """The planned family: the declared pairs, or every variant against 'base'."""
         if self.compare is not None:
             return list(self.compare)
-        return [(v, "base") for v in variants if v not in ("base", "random")] \
+        return [(v, "base") for v in variants if v not in ("base", RANDOM)] \
             if "base" in variants else []
 
     def last_k(self) -> int | None:
@@ -120,7 +121,7 @@ def _compare(raw: Any, at: str, variants: tuple[str, ...] | None) -> tuple[tuple
             raise ConfigError(f"{at}: compare entry {text!r} is not \"variant > other variant\" "
                               "(e.g. \"erm > base\")")
         for v in m.groups():
-            if variants is not None and (v not in variants or v == "random"):
+            if variants is not None and (v not in variants or v == RANDOM):
                 raise ConfigError(f"{at}: compare entry {text!r} names '{v}', which is not a "
                                   f"learner variant of this grid ({', '.join(variants)})")
         if (m.group(1), m.group(2)) in pairs or (m.group(2), m.group(1)) in pairs:

@@ -231,7 +231,7 @@ def custom_variants(tables: dict[str, Any], where: str) -> dict[str, dict[str, A
                                   "with other replay or exploration another name")
             custom[name] = table
             continue
-        if name == "random" or VARIANT_NAME.fullmatch(name) is None:
+        if name == RANDOM or VARIANT_NAME.fullmatch(name) is None:
             raise ConfigError(f"{at}: a variant's name must be lower-case letters, digits, '-' "
                               "or '_', start with a letter and not be 'random'")
         if missing := [k for k in ("replay", "explore") if k not in table]:
