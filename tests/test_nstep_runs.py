@@ -5,9 +5,9 @@ import numpy as np
 
 from ermrl.core import results
 from ermrl.replay import NStepReplay, ReplaySettings, make_replay
-from ermrl.training import checkpoint, loop
+from ermrl.training import loop
 from helpers import tiny
-from test_reliability import without_speed
+from test_reliability import resumes_alike
 
 
 class Recording:
@@ -47,10 +47,4 @@ def test_an_n_step_td3_run_trains_on_n_step_batches(tmp_path):
 def test_an_n_step_erm_run_resumes_digit_for_digit(tmp_path):
     cfg = tiny(tmp_path / "erm", algo="td3", env="Pendulum-v1", replay="erm", explore="an2n",
                total_steps=900, n_step=3, checkpoint_every=400, keep_checkpoint=True)
-    run_dir = loop.run(cfg)
-    want_eval, want_train = (run_dir / "eval.csv").read_bytes(), without_speed(run_dir / "train.csv")
-    assert checkpoint.saved_step(run_dir) == "800"
-    (run_dir / results.DONE).unlink()
-    loop.resume(run_dir)
-    assert (run_dir / "eval.csv").read_bytes() == want_eval
-    assert without_speed(run_dir / "train.csv") == want_train
+    resumes_alike(cfg, last_checkpoint="800")

@@ -84,9 +84,15 @@ def test_baseline_replays_resume_digit_for_digit(tmp_path, replay):
     cfg = tiny(tmp_path / replay, algo="td3", env="Pendulum-v1", replay=replay, total_steps=1300,
                checkpoint_every=500, keep_checkpoint=True, ere=EREConfig(c_min=100),
                cer=CERConfig(base="per"))
+    resumes_alike(cfg, last_checkpoint="1000")
+
+
+def resumes_alike(cfg, last_checkpoint: str) -> None:
+    """Run `cfg` to the end keeping its last checkpoint, resume from that checkpoint, and hold
+    the rewritten logs to the first ones byte for byte."""
     run_dir = loop.run(cfg)
     want_eval, want_train = (run_dir / "eval.csv").read_bytes(), without_speed(run_dir / "train.csv")
-    assert checkpoint.saved_step(run_dir) == "1000"
+    assert checkpoint.saved_step(run_dir) == last_checkpoint
     (run_dir / results.DONE).unlink()
     loop.resume(run_dir)
     assert (run_dir / "eval.csv").read_bytes() == want_eval
