@@ -158,3 +158,18 @@ def test_kruskal_wallis_is_per_algorithm():
     fam = verdicts.family(pd.concat([sc1, sc2]), pd.concat([ev1, ev2]), Analysis())
     kw = [n for n in fam.notes if "Kruskal" in n]
     assert len(kw) == 1 and "TD3: Kruskal-Wallis over its 3 arms" in kw[0]
+    assert "interim" not in kw[0]
+    planned = {("td3", "E-v0", v): 5 for v in ("base", "erm", "lin")}
+    kw = [n for n in verdicts.family(sc1, ev1, Analysis(), planned=planned).notes
+          if "Kruskal" in n]
+    assert kw[0].endswith("(names no pair; interim, as the planned seeds are not all done).")
+
+
+def test_the_note_names_the_plan_before_any_arm_has_finished():
+    sc, ev = _runs({"base": [0, 1, 2]})
+    plan = Analysis("last:5", (("erm", "base"),), declared="before")
+    fam = verdicts.family(sc, ev, plan)
+    assert fam.rows.empty
+    assert "planned, in each algorithm and env: erm > base; 0 of them with finished runs" \
+        in fam.notes[0]
+    assert fam.notes[1] == "No planned comparison has finished runs on both of its arms."

@@ -1,11 +1,13 @@
 """The report's figures, each saved as PNG and SVG; every function returns [(stem, caption)].
 
-Learning curves in the style of the paper's Figures 4-7, Figure 2 (linear vs uniform sampler),
-Figure 1 (state drift between two training stages) and the rliable interval plot.
+Learning curves in the style of the paper's Figures 4-7 (with its Table 1 cells where our runs
+have its budget), the key shares over training, Figure 2 (linear vs uniform sampler), Figure 1
+(state drift between two training stages) and the rliable interval plot.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import LEARNERS
 
 Figure = tuple[str, str]
+PAPER_STEPS = 1_000_000  # the paper trains every learner for 1M steps and reads Table 1 there
 COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": "tab:orange",
            "per": "tab:purple", "lap": "tab:brown", "pal": "tab:pink", "ere": "tab:olive",
            "cer": "tab:cyan"}
@@ -36,15 +39,18 @@ def save(fig: plt.Figure, out: Path, stem: str) -> None:
     plt.close(fig)
 
 
-def _band(ax: plt.Axes, evals: pd.DataFrame, names: list[str], text: str, colour: str | None) -> None:
-    """Mean +- std over seeds at the steps every seed has (the paper's shading)."""
+def _band(ax: plt.Axes, evals: pd.DataFrame, names: list[str], text: str,
+          colour: str | None) -> bool:
+    """Mean +- std over seeds at the steps every seed has (the paper's shading); False where
+    there is nothing to draw."""
     ev = evals[evals.name.isin(names)].pivot_table(index="step", columns="name",
                                                    values="mean_return").dropna()
     if ev.empty:
-        return
+        return False
     m, s = ev.mean(axis=1), ev.std(axis=1, ddof=0)
     ax.plot(ev.index, m, label=f"{text} (n={ev.shape[1]})", color=colour, lw=1.4)
     ax.fill_between(ev.index, m - s, m + s, color=ax.lines[-1].get_color(), alpha=0.2)
+    return True
 
 
 def _finish(ax: plt.Axes, title: str) -> None:
@@ -55,21 +61,45 @@ def _finish(ax: plt.Axes, title: str) -> None:
         ax.text(0.5, 0.5, "no finished runs", ha="center", transform=ax.transAxes)
 
 
-def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
-    """Per algorithm: one panel per env, each variant against the base (Figures 4-6); per env:
-    every row on one task (Figure 7a). Finished runs only."""
+def _paper_mark(ax: plt.Axes, paper: pd.DataFrame | None, lab: str, env: str,
+                steps: set[int], k: int) -> bool:
+    """The paper's Table 1 cell of the row just drawn (mean +- std, its -v2 task) at step 1M,
+    only where every one of our runs has the paper's budget: beside a 100k curve it would read
+    as a target. `k` shifts the marks of a panel's rows apart."""
+    if paper is None or steps != {PAPER_STEPS}:
+        return False
+    task = env.rsplit("-v", 1)[0]
+    cell = paper[(paper.row == lab) & (paper.env.str.rsplit("-v", n=1).str[0] == task)]
+    if cell.empty:
+        return False
+    colour = ax.lines[-1].get_color()
+    ax.errorbar([PAPER_STEPS * (1 + 0.012 * k)], [float(cell["mean"].iloc[0])],
+                yerr=[float(cell["std"].iloc[0])], fmt="D", ms=5, capsize=4, color=colour,
+                label=f"{lab}: the paper's Table 1, {cell.env.iloc[0]} (theirs)")
+    return True
+
+
+def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
+           paper: pd.DataFrame | None = None) -> list[Figure]:
+    """Per algorithm: one panel per env, each variant against the base (Figures 4-6), with the
+    paper's Table 1 cells beside runs of its budget; per env: every row on one task (Figure 7a).
+    Finished runs only."""
     done = runs[runs.status == "done"]
     envs, figs = sorted(done.env.unique()), []
     for algo in [a for a in LEARNERS if a in set(done.algo)]:
         fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
+        marked = False
         for ax, env in zip(axes[0], envs):
-            for (variant, lab), g in done[(done.algo == algo) & (done.env == env)].groupby(
-                    ["variant", "label"], sort=False):
-                _band(ax, evals, list(g.name), lab, COLOURS.get(variant))
+            for k, ((variant, lab), g) in enumerate(done[(done.algo == algo) & (
+                    done.env == env)].groupby(["variant", "label"], sort=False)):
+                if _band(ax, evals, list(g.name), lab, COLOURS.get(variant)):
+                    marked |= _paper_mark(ax, paper, lab, env, set(g.total_steps.astype(int)), k)
             _finish(ax, env)
         save(fig, out, f"curves_{algo}")
         figs.append((f"curves_{algo}", f"{algo.upper()}, each variant: mean ± std over "
-                                       "seeds of the deterministic evaluation return"))
+                                       "seeds of the deterministic evaluation return" + (
+                        "; diamonds: the paper's Table 1 (mean ± std, its -v2 tasks, its "
+                        "statistic unstated), at the end of its 1M steps" if marked else "")))
     for env in envs:
         fig, ax = plt.subplots(figsize=(6, 4))
         for lab, g in done[done.env == env].groupby("label", sort=False):
@@ -78,6 +108,72 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path) -> list[Figure]:
         stem = f"all_{env.replace(':', '_').replace('/', '_')}"
         save(fig, out, stem)
         figs.append((stem, f"Every algorithm and variant on {env} (the paper's Figure 7a)"))
+    return figs
+
+
+KEY_SHARES = (("key_fraction_generated", "share of steps AN2N flagged key"),
+              ("key_fraction_batch", "share of key rows in the minibatches"))
+
+
+def _scheduled(config: dict, steps: np.ndarray) -> np.ndarray | None:
+    """ERM's scheduled key fraction min(Prt_t, K_t) at each step, where the run reads K_t as a
+    fraction of the batch."""
+    from ermrl.core.settings import ERMConfig
+    from ermrl.replay.dual import key_fraction
+
+    erm = config.get("erm")
+    if not erm or erm.get("schedule_mode", "fraction") != "fraction":
+        return None
+    names = {f.name for f in dataclasses.fields(ERMConfig)}
+    cfg = ERMConfig(**{k: v for k, v in erm.items() if k in names})
+    return np.array([key_fraction(cfg, float(t) / config["total_steps"]) for t in steps])
+
+
+def _key_row(axes: np.ndarray, g: pd.DataFrame, lab: str, colour: str | None,
+             schedules: dict) -> None:
+    """One row's two bands, and its schedule (one entry per distinct ERM setting and T)."""
+    logs = {name: pd.read_csv(Path(path, results.TRAIN)) for name, path in zip(g.name, g.path)
+            if Path(path, results.TRAIN).is_file()}
+    for ax, (col, _) in zip(axes, KEY_SHARES):
+        parts = [t[["step", col]].assign(name=n) for n, t in logs.items() if col in t]
+        if parts:
+            ev = pd.concat(parts, ignore_index=True).rename(columns={col: "mean_return"})
+            _band(ax, ev, list(logs), lab, colour)
+    if not any("key_fraction_batch" in t for t in logs.values()):
+        return
+    cfg = results.read_config(Path(g.path.iloc[0]))["config"]
+    steps = next(t.step.to_numpy() for t in logs.values())
+    if (rho := _scheduled(cfg, steps)) is not None:
+        schedules.setdefault((*sorted(cfg["erm"].items()), cfg["total_steps"]), (steps, rho))
+
+
+def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
+    """Per algorithm and env: over training, the share of steps AN2N flagged key and the share
+    of key rows in the minibatches (each train.csv row's window; mean ± std over seeds), beside
+    the scheduled fraction. Finished runs that log them only."""
+    figs = []
+    done = runs[runs.status == "done"]
+    for (algo, env), cell in done.groupby(["algo", "env"], sort=True):
+        fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
+        schedules: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+        for (variant, lab), g in cell.groupby(["variant", "label"], sort=False):
+            _key_row(axes, g, lab, COLOURS.get(variant), schedules)
+        for steps, rho in schedules.values():
+            axes[1].plot(steps, rho, "k--", lw=0.9, label="scheduled min(Prt_t, K_t)"
+                         if len(schedules) == 1 else None)
+        if not any(ax.lines for ax in axes):
+            plt.close(fig)
+            continue
+        for ax, (_, title) in zip(axes, KEY_SHARES):
+            ax.set(title=f"{env}: {title}", xlabel="environment steps", ylabel="share")
+            if ax.lines:
+                ax.legend(fontsize=8)
+        stem = f"key_{algo}_{env.replace(':', '_').replace('/', '_')}"
+        save(fig, out, stem)
+        figs.append((stem, f"{algo.upper()} on {env}, over training: the share of steps AN2N "
+                           "flagged key and the share of key rows in the minibatches (each "
+                           "train.csv window; mean ± std over seeds), the dashed line ERM's "
+                           "scheduled fraction"))
     return figs
 
 

@@ -237,7 +237,9 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):
         sections += clips(sc, out, args.video_seconds)
-    figs = (plots.curves(runs, evals, out) + plots.intervals(agg, out)
+    paper = report.paper_table() if args.paper else None
+    figs = (plots.curves(runs, evals, out, paper) + plots.key_shares(runs, out)
+            + plots.intervals(agg, out)
             + plots.state_drift(runs, out) + plots.sampler_histogram(out))
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     src = html.escape(str(args.runs_dir))

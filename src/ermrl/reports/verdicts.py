@@ -167,8 +167,10 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
     stages = ("" if not analysis.stages else "; stages of " + ", ".join(
         f"{s} seeds at alpha {a:g}" for s, a in zip(analysis.stages, analysis.alphas)))
     plan = rows[rows.family == "planned"] if len(rows) else rows
+    declared = ", ".join(f"{x} > {y}" for x, y in pairs) or "none"
     notes = [f"The analysis was {when}. Metric: {analysis.describe_metric()} "
-             f"({analysis.metric}); {len(plan)} planned comparisons, Holm-corrected over the "
+             f"({analysis.metric}); planned, in each algorithm and env: {declared}; "
+             f"{len(plan)} of them with finished runs on both arms, Holm-corrected over that "
              f"family at alpha {analysis.alpha:g}{stages}."]
     if len(rows) > len(plan):
         notes.append(f"The {len(rows) - len(plan)} comparisons that --against adds are not in the "
@@ -192,8 +194,12 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
                 h, p = stats.kruskal(*groups)
             except ValueError:  # every value equal
                 continue
+            interim = len(plan) and plan[(plan.algo == algo) & (plan.env == env)].verdict.str \
+                .startswith("interim").any()
             notes.append(f"{env}, {algo.upper()}: Kruskal-Wallis over its {len(groups)} arms, "
-                         f"H = {h:.2f}, p = {p:.3f} (names no pair).")
+                         f"H = {h:.2f}, p = {p:.3f} (names no pair" + (
+                             "; interim, as the planned seeds are not all done" if interim
+                             else "") + ").")
     return notes
 
 
