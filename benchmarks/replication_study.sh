@@ -1,22 +1,35 @@
 #!/usr/bin/env bash
 # Start, or continue, the two grids of docs/replication.md in the background: from a clone of
 # this repository at the plan's commit (never the working tree), with its own venv, one sweep
-# per grid with one worker each, each in a session of its own at autogroup nice 19 (plain nice
-# does not reach across the kernel's autogroups). A sweep skips finished runs and resumes the
-# others from their checkpoints, so running this again continues the study.
-#   bash benchmarks/replication_study.sh [STUDY_DIR]      # default: ../study beside this repo
+# per grid, each in a session of its own at autogroup nice 19 (plain nice does not reach across
+# the kernel's autogroups). A sweep skips finished runs and resumes the others from their
+# checkpoints, so running this again continues the study. Once the Hopper grid has every run
+# done, the TD3 grid gets both workers.
+#   bash benchmarks/replication_study.sh [STUDY_DIR] [--stage2]   # default: ../study
+# --stage2 (only when stage 1 did not decide, docs/replication.md): the TD3 grid is read from
+# this repository, whose grid may differ from the plan's in its list of seeds alone (checked);
+# the code that trains stays the clone's, at the plan's commit.
 set -euo pipefail
 REPO=$(cd "$(dirname "$0")/.." && pwd)
-STUDY=$(realpath -m "${1:-$REPO/../study}")
+STUDY="" STAGE2=0
+for a in "$@"; do
+  case "$a" in
+    --stage2) STAGE2=1 ;;
+    -*) echo "replication_study.sh: unknown option '$a'; the options are [STUDY_DIR] [--stage2]" >&2; exit 2 ;;
+    *) STUDY=$a ;;
+  esac
+done
+STUDY=$(realpath -m "${STUDY:-$REPO/../study}")
 PLAN=b9f0808   # the commit that fixed the plan (docs/replication.md)
 mkdir -p "$STUDY/runs" "$STUDY/logs"
 if [ ! -d "$STUDY/ermrl" ]; then
   git clone -q "$REPO" "$STUDY/ermrl"
   git -C "$STUDY/ermrl" checkout -q "$PLAN"
 fi
-if [ ! -x "$STUDY/ermrl/.venv/bin/ermrl" ]; then
-  python3 -m venv "$STUDY/ermrl/.venv"
-  (cd "$STUDY/ermrl" && .venv/bin/pip install -q -c constraints.txt -e '.[report]')
+CLONE="$STUDY/ermrl"
+if [ ! -x "$CLONE/.venv/bin/ermrl" ]; then
+  python3 -m venv "$CLONE/.venv"
+  (cd "$CLONE" && .venv/bin/pip install -q -c constraints.txt -e '.[report]')
 fi
 hopper="$STUDY/runs/ablation-sac-100k-hopper15"
 if [ ! -d "$hopper" ]; then  # the five committed seeds of three arms are reused as they are
@@ -25,9 +38,32 @@ if [ ! -d "$hopper" ]; then  # the five committed seeds of three arms are reused
     cp -r "$REPO/benchmarks/results/ablation-sac-100k-hopper/sac-$v-Hopper-v5-s$s" "$hopper/"
   done; done
 fi
-for g in paper-td3-halfcheetah-1m ablation-sac-100k-hopper15; do
-  setsid bash -c "echo 19 > /proc/\$\$/autogroup; cd '$STUDY/ermrl'; exec nice -n 19 \
-    .venv/bin/ermrl sweep --file benchmarks/grids/$g.toml --out '$STUDY/runs/$g' --workers 1" \
-    >> "$STUDY/logs/$g.log" 2>&1 < /dev/null &
-done
+td3="$CLONE/benchmarks/grids/paper-td3-halfcheetah-1m.toml"
+if [ "$STAGE2" = 1 ]; then
+  "$CLONE/.venv/bin/python" - "$td3" "$REPO/benchmarks/grids/paper-td3-halfcheetah-1m.toml" <<'EOF'
+import sys, tomllib
+plan, now = (tomllib.load(open(p, "rb")) for p in sys.argv[1:])
+seeds = now.get("seeds", [])
+if {k: v for k, v in plan.items() if k != "seeds"} != {k: v for k, v in now.items() if k != "seeds"} \
+        or seeds[:len(plan["seeds"])] != plan["seeds"] or len(seeds) <= len(plan["seeds"]):
+    sys.exit(f"replication_study.sh --stage2: {sys.argv[2]} must be the plan's grid with seeds "
+             "added after its own, and nothing else changed; it is not")
+EOF
+  td3="$REPO/benchmarks/grids/paper-td3-halfcheetah-1m.toml"
+fi
+sweep() {  # grid file, out folder, workers
+  setsid bash -c "echo 19 > /proc/\$\$/autogroup; cd '$CLONE'; exec nice -n 19 \
+    .venv/bin/ermrl sweep --file '$1' --out '$2' --workers $3" \
+    >> "$STUDY/logs/$(basename "$2").log" 2>&1 < /dev/null &
+}
+left=$(cd "$CLONE" && .venv/bin/ermrl sweep --dry-run --out "$hopper" \
+  --file benchmarks/grids/ablation-sac-100k-hopper15.toml | head -1)
+if [[ "$left" =~ ([0-9]+)\ runs,\ ([0-9]+)\ already\ done ]] \
+    && [ "${BASH_REMATCH[1]}" = "${BASH_REMATCH[2]}" ]; then
+  sweep "$td3" "$STUDY/runs/paper-td3-halfcheetah-1m" 2
+  echo "the Hopper grid is done; the TD3 grid runs with two workers"
+else
+  sweep "$td3" "$STUDY/runs/paper-td3-halfcheetah-1m" 1
+  sweep benchmarks/grids/ablation-sac-100k-hopper15.toml "$hopper" 1
+fi
 echo "started: tail -f $STUDY/logs/*.log"
