@@ -42,28 +42,43 @@ td3="$CLONE/benchmarks/grids/paper-td3-halfcheetah-1m.toml"
 if [ "$STAGE2" = 1 ]; then
   "$CLONE/.venv/bin/python" - "$td3" "$REPO/benchmarks/grids/paper-td3-halfcheetah-1m.toml" <<'EOF'
 import sys, tomllib
-plan, now = (tomllib.load(open(p, "rb")) for p in sys.argv[1:])
-seeds = now.get("seeds", [])
-if {k: v for k, v in plan.items() if k != "seeds"} != {k: v for k, v in now.items() if k != "seeds"} \
-        or seeds[:len(plan["seeds"])] != plan["seeds"] or len(seeds) <= len(plan["seeds"]):
-    sys.exit(f"replication_study.sh --stage2: {sys.argv[2]} must be the plan's grid with seeds "
-             "added after its own, and nothing else changed; it is not")
+try:
+    plan, now = (tomllib.load(open(p, "rb")) for p in sys.argv[1:])
+except (OSError, tomllib.TOMLDecodeError) as e:
+    sys.exit(f"replication_study.sh --stage2: cannot read the grids: {e}")
+old, seeds = plan["seeds"], now.get("seeds", [])
+new = seeds[len(old):]
+same = {k: v for k, v in plan.items() if k != "seeds"} == {k: v for k, v in now.items() if k != "seeds"}
+if not (same and seeds[:len(old)] == old and new and new == sorted(set(new))
+        and new[0] > max(old) and len(seeds) == plan["analysis"]["stages"][-1]):
+    sys.exit(f"replication_study.sh --stage2: {sys.argv[2]} must be the plan's grid with "
+             f"{plan['analysis']['stages'][-1] - len(old)} new seeds, each above {max(old)}, "
+             f"added after its own and nothing else changed (the plan adds 25, 30, 35, 40, 45)")
 EOF
   td3="$REPO/benchmarks/grids/paper-td3-halfcheetah-1m.toml"
 fi
-sweep() {  # grid file, out folder, workers
+first_lines() {  # grid file, out folder: the first two lines of the sweep's --dry-run
+  (cd "$CLONE" && .venv/bin/ermrl sweep --dry-run --file "$1" --out "$2" | sed -n 1,2p)
+}
+sweep() {  # grid file, out folder, workers; not where a sweep runs already (one per folder)
+  if first_lines "$1" "$2" | grep -q "a sweep is running here"; then
+    echo "$(basename "$2"): a sweep is running there already; to change its workers, stop it" \
+      "(it resumes from its last checkpoint) and run this again"
+    return
+  fi
   setsid bash -c "echo 19 > /proc/\$\$/autogroup; cd '$CLONE'; exec nice -n 19 \
     .venv/bin/ermrl sweep --file '$1' --out '$2' --workers $3" \
     >> "$STUDY/logs/$(basename "$2").log" 2>&1 < /dev/null &
+  echo "$(basename "$2"): started with $3 worker(s)"
 }
-left=$(cd "$CLONE" && .venv/bin/ermrl sweep --dry-run --out "$hopper" \
-  --file benchmarks/grids/ablation-sac-100k-hopper15.toml | head -1)
+hopper_grid=benchmarks/grids/ablation-sac-100k-hopper15.toml
+left=$(first_lines "$hopper_grid" "$hopper" | sed -n 1p)
 if [[ "$left" =~ ([0-9]+)\ runs,\ ([0-9]+)\ already\ done ]] \
     && [ "${BASH_REMATCH[1]}" = "${BASH_REMATCH[2]}" ]; then
+  echo "the Hopper grid is done; the TD3 grid gets both workers"
   sweep "$td3" "$STUDY/runs/paper-td3-halfcheetah-1m" 2
-  echo "the Hopper grid is done; the TD3 grid runs with two workers"
 else
   sweep "$td3" "$STUDY/runs/paper-td3-halfcheetah-1m" 1
-  sweep benchmarks/grids/ablation-sac-100k-hopper15.toml "$hopper" 1
+  sweep "$hopper_grid" "$hopper" 1
 fi
-echo "started: tail -f $STUDY/logs/*.log"
+echo "logs: tail -f $STUDY/logs/*.log"

@@ -3,10 +3,13 @@ cells drawn beside curves of the paper's budget and nowhere else, and the key sh
 training against means computed by hand and ERM's schedule."""
 
 import csv
+import json
 
 import numpy as np
 import pytest
 
+from ermrl.core import results
+from ermrl.core.config import RunConfig, to_dict
 from ermrl.reports import plots, report
 from ermrl.reports.report import ReportArgs
 from ermrl.reports.report_html import make_report
@@ -69,40 +72,117 @@ def test_no_paper_cell_beside_another_budget_or_without_paper(tmp_path, figures,
     assert "diamonds" not in figs["curves_td3"]
 
 
-def write_train(run_dir, rows):
+def test_a_row_of_mixed_budgets_or_unknown_to_the_paper_gets_no_cell(tmp_path, figures):
+    root = tmp_path / "runs"
+    cheetah(root, plots.PAPER_STEPS)
+    fake_run(root, "td3", "erm", "HalfCheetah-v5", 2, [0.0, 1.0], total=300)  # a shorter seed
+    for seed in (0, 1):  # TD3+LINEAR is no row of the paper's Table 1
+        fake_run(root, "td3", "linear", "HalfCheetah-v5", seed, [0.0, 1.0], total=plots.PAPER_STEPS)
+    runs, evals = report.load_runs(root)
+    plots.curves(runs, evals, tmp_path, report.paper_table())
+    (ax,) = figures["curves_td3"].axes
+    assert [(round(y), round(e)) for _, y, e in marks(ax)] == [(7240, 1455)]  # TD3's alone
+
+
+def write_train(run_dir, rows, columns=("step", "key_fraction_generated", "key_fraction_batch")):
     with (run_dir / "train.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, ["step", "key_fraction_generated", "key_fraction_batch"])
+        w = csv.DictWriter(f, columns)
         w.writeheader()
         w.writerows(rows)
 
 
-def test_key_shares_are_the_seeds_mean_beside_the_schedule(tmp_path, figures):
-    root = tmp_path / "runs"
-    total, steps = 10_000, [2000, 4000, 6000, 8000, 10_000]
-    gen = {0: [0.1, 0.2, 0.3, 0.1, 0.0], 1: [0.3, 0.0, 0.1, 0.1, 0.2]}
-    batch = {0: [0.4, 0.35, 0.3, 0.25, 0.2], 1: [0.2, 0.35, 0.3, 0.25, 0.2]}
-    for seed in (0, 1):
-        name = fake_run(root, "td3", "erm", "Hopper-v5", seed, [0.0, 1.0], total=total)
+def erm_row(root, variant, seeds, total, steps, gen, batch, **erm):
+    """An ERM row's runs (`variant` a name of its own but 'erm') with train.csv windows; `erm`
+    overrides config.json's ERM settings."""
+    for seed in seeds:
+        made = root if variant == "erm" else root.parent / f"made-{variant}"
+        name = fake_run(made, "td3", "erm", "Hopper-v5", seed, [0.0, 1.0], total=total)
+        if variant != "erm":  # the folder and config.json of a grid's own variant
+            cfg = RunConfig(algo="td3", env="Hopper-v5", seed=seed, replay="erm", explore="an2n",
+                            total_steps=total, variant_name=variant)
+            (made / name).rename(root / cfg.name)
+            name = cfg.name
+            results.write_config(root / name, to_dict(cfg), cfg.name, cfg.variant, 3, 1)
         write_train(root / name, [dict(step=s, key_fraction_generated=g, key_fraction_batch=b)
-                                  for s, g, b in zip(steps, gen[seed], batch[seed])])
-        fake_run(root, "td3", "base", "Hopper-v5", seed, [0.0, 1.0], total=total)  # logs none
+                                  for s, g, b in zip(steps[seed], gen[seed], batch[seed])])
+        if erm:
+            info = json.loads((root / name / "config.json").read_text())
+            info["config"]["erm"].update(erm)
+            (root / name / "config.json").write_text(json.dumps(info))
+
+
+STEPS = [2000, 4000, 6000, 8000, 10_000]
+GEN = {0: [0.1, 0.2, 0.3, 0.1, 0.0], 1: [0.3, 0.0, 0.1, 0.1, 0.2]}
+BATCH = {0: [0.4, 0.35, 0.3, 0.25, 0.2], 1: [0.2, 0.35, 0.3, 0.25, 0.2]}
+
+
+def test_key_shares_are_the_seeds_mean_beside_the_schedule(tmp_path, figures):
+    root, total = tmp_path / "runs", 10_000
+    erm_row(root, "erm", (0, 1), total, {0: STEPS, 1: STEPS}, GEN, BATCH)
+    for seed in (0, 1):  # the base logs no key column
+        name = fake_run(root, "td3", "base", "Hopper-v5", seed, [0.0, 1.0], total=total)
+        write_train(root / name, [dict(step=s, critic_loss=1.0) for s in STEPS],
+                    ("step", "critic_loss"))
     runs, _ = report.load_runs(root)
     figs = dict(plots.key_shares(runs, tmp_path))
     assert list(figs) == ["key_td3_Hopper-v5"]
+    assert "left, the share of steps AN2N flagged key; right, the share of key rows" in \
+        figs["key_td3_Hopper-v5"] and "dashed, ERM's scheduled fraction" in figs["key_td3_Hopper-v5"]
     flagged, batches = figures["key_td3_Hopper-v5"].axes
     (line,) = flagged.lines
     assert line.get_label() == "TD3+ERM (n=2)"
-    np.testing.assert_allclose(line.get_ydata(), np.mean([gen[0], gen[1]], axis=0))
+    np.testing.assert_allclose(line.get_ydata(), np.mean([GEN[0], GEN[1]], axis=0))
     mean, scheduled = batches.lines
-    np.testing.assert_allclose(mean.get_ydata(), np.mean([batch[0], batch[1]], axis=0))
-    t = np.array(steps) / total
+    np.testing.assert_allclose(mean.get_ydata(), np.mean([BATCH[0], BATCH[1]], axis=0))
+    t = np.array(STEPS) / total
     np.testing.assert_allclose(scheduled.get_ydata(), np.minimum(0.4 - 0.2 * t, 50 * t))
     assert scheduled.get_label() == "scheduled min(Prt_t, K_t)"
+
+
+def test_each_schedule_is_drawn_once_and_only_where_the_runs_agree(tmp_path, figures):
+    root, total, steps = tmp_path / "runs", 10_000, {0: STEPS, 1: STEPS}
+    erm_row(root, "erm", (0, 1), total, steps, GEN, BATCH)
+    erm_row(root, "erm-b", (0, 1), total, steps, GEN, BATCH, within_buffer="uniform")
+    erm_row(root, "erm-c", (0, 1), total, steps, GEN, BATCH, prt_start=0.3)
+    erm_row(root, "erm-d", (0,), total, steps, GEN, BATCH, prt_start=0.3)
+    erm_row(root, "erm-d", (1,), total, steps, GEN, BATCH, prt_start=0.2)  # its seeds disagree
+    runs, _ = report.load_runs(root)
+    figs = dict(plots.key_shares(runs, tmp_path))
+    dashed = [line for line in figures["key_td3_Hopper-v5"].axes[1].lines
+              if line.get_linestyle() == "--"]
+    assert sorted(line.get_label() for line in dashed) == [
+        "scheduled min(Prt_t, K_t) of TD3+ERM, TD3+ERM-B", "scheduled min(Prt_t, K_t) of TD3+ERM-C"]
+    t = np.array(STEPS) / total
+    by = {line.get_label().split(" of ")[1]: line.get_ydata() for line in dashed}
+    np.testing.assert_allclose(by["TD3+ERM-C"], np.minimum(0.3 - 0.1 * t, 50 * t))
+    assert figs["key_td3_Hopper-v5"].endswith(
+        "no schedule drawn for TD3+ERM-D, whose runs do not all record the same fraction schedule")
+
+
+def test_seeds_without_a_common_step_draw_nothing(tmp_path, figures):
+    root = tmp_path / "runs"
+    erm_row(root, "erm", (0, 1), 10_000, {0: STEPS, 1: [s + 500 for s in STEPS]}, GEN, BATCH)
+    runs, _ = report.load_runs(root)
+    assert plots.key_shares(runs, tmp_path) == [] and not figures
+
+
+def test_an_unreadable_train_log_is_left_out_with_one_line(tmp_path, capsys):
+    root = tmp_path / "runs"
+    erm_row(root, "erm", (0, 1), 10_000, {0: STEPS, 1: STEPS}, GEN, BATCH)
+    bad = root / "td3-erm-Hopper-v5-s1" / "train.csv"
+    bad.write_text("")
+    out = tmp_path / "rep"
+    make_report(ReportArgs(root, out=out, reps=200))
+    assert f"report: left out {bad}: No columns to parse from file" in capsys.readouterr().err
+    assert "TD3+ERM (n=1)" in (out / "key_td3_Hopper-v5.svg").read_text()
 
 
 def test_a_report_without_key_logs_has_no_key_figure(tmp_path):
     root = tmp_path / "runs"
     cheetah(root, 300)
+    for name in ("td3-base-HalfCheetah-v5-s0", "td3-erm-HalfCheetah-v5-s0"):
+        write_train(root / name, [dict(step=s, critic_loss=1.0) for s in STEPS],
+                    ("step", "critic_loss"))
     out = tmp_path / "rep"
     make_report(ReportArgs(root, out=out, reps=200))
     assert not list(out.glob("key_*")) and (out / "curves_td3.png").is_file()

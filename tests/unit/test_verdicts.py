@@ -165,11 +165,11 @@ def test_kruskal_wallis_is_per_algorithm():
     assert kw[0].endswith("(names no pair; interim, as the planned seeds are not all done).")
 
 
-def test_the_note_names_the_plan_before_any_arm_has_finished():
+def test_the_note_names_the_plan_before_a_planned_comparison_has_both_arms():
     sc, ev = _runs({"base": [0, 1, 2]})
     plan = Analysis("last:5", (("erm", "base"),), declared="before")
     fam = verdicts.family(sc, ev, plan)
     assert fam.rows.empty
-    assert "planned, in each algorithm and env: erm > base; 0 of them with finished runs" \
-        in fam.notes[0]
+    assert "planned, in each algorithm and env: erm > base; 0 comparisons (a pair in an " \
+        "algorithm and env) with finished runs on both arms" in fam.notes[0]
     assert fam.notes[1] == "No planned comparison has finished runs on both of its arms."

@@ -7,7 +7,6 @@ have its budget), the key shares over training, Figure 2 (linear vs uniform samp
 
 from __future__ import annotations
 
-import dataclasses
 import io
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import pandas as pd
 from ermrl.core import results
 from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import LEARNERS
+from ermrl.reports.report import read_train
 
 Figure = tuple[str, str]
 PAPER_STEPS = 1_000_000  # the paper trains every learner for 1M steps and reads Table 1 there
@@ -113,38 +113,65 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
 
 KEY_SHARES = (("key_fraction_generated", "share of steps AN2N flagged key"),
               ("key_fraction_batch", "share of key rows in the minibatches"))
+SCHEDULE = ("prt_start", "prt_end", "k_t_coef")  # all that min(Prt_t, K_t) reads, with T
 
 
-def _scheduled(config: dict, steps: np.ndarray) -> np.ndarray | None:
-    """ERM's scheduled key fraction min(Prt_t, K_t) at each step, where the run reads K_t as a
-    fraction of the batch."""
+def _schedule(configs: list[dict]) -> tuple | None:
+    """(prt_start, prt_end, k_t_coef, T) where every run of a row reads K_t as a fraction of the
+    batch and records the same values; None otherwise (never filled in from today's defaults)."""
+    keys = set()
+    for c in configs:
+        erm = c.get("erm") or {}
+        if erm.get("schedule_mode") != "fraction" or "total_steps" not in c or any(
+                k not in erm for k in SCHEDULE):
+            return None
+        keys.add((*(float(erm[k]) for k in SCHEDULE), int(c["total_steps"])))
+    return keys.pop() if len(keys) == 1 else None
+
+
+def _scheduled(key: tuple, steps: np.ndarray) -> np.ndarray:
+    """ERM's scheduled key fraction min(Prt_t, K_t) at each step (the loop's t/T)."""
     from ermrl.core.settings import ERMConfig
     from ermrl.replay.dual import key_fraction
 
-    erm = config.get("erm")
-    if not erm or erm.get("schedule_mode", "fraction") != "fraction":
-        return None
-    names = {f.name for f in dataclasses.fields(ERMConfig)}
-    cfg = ERMConfig(**{k: v for k, v in erm.items() if k in names})
-    return np.array([key_fraction(cfg, float(t) / config["total_steps"]) for t in steps])
+    prt_start, prt_end, k_t_coef, total = key
+    cfg = ERMConfig(prt_start=prt_start, prt_end=prt_end, k_t_coef=k_t_coef)
+    return np.array([key_fraction(cfg, float(t) / total) for t in steps])
 
 
 def _key_row(axes: np.ndarray, g: pd.DataFrame, lab: str, colour: str | None,
-             schedules: dict) -> None:
-    """One row's two bands, and its schedule (one entry per distinct ERM setting and T)."""
-    logs = {name: pd.read_csv(Path(path, results.TRAIN)) for name, path in zip(g.name, g.path)
-            if Path(path, results.TRAIN).is_file()}
+             schedules: dict[tuple, list]) -> bool:
+    """One row's two bands; its schedule joins `schedules` (key -> [labels, steps]). False
+    where the row drew a batch share but its runs do not record one schedule."""
+    logs = {n: t for n, p in zip(g.name, g.path) if (t := read_train(Path(p))) is not None}
+    drew = []
     for ax, (col, _) in zip(axes, KEY_SHARES):
         parts = [t[["step", col]].assign(name=n) for n, t in logs.items() if col in t]
-        if parts:
-            ev = pd.concat(parts, ignore_index=True).rename(columns={col: "mean_return"})
-            _band(ax, ev, list(logs), lab, colour)
-    if not any("key_fraction_batch" in t for t in logs.values()):
-        return
-    cfg = results.read_config(Path(g.path.iloc[0]))["config"]
-    steps = next(t.step.to_numpy() for t in logs.values())
-    if (rho := _scheduled(cfg, steps)) is not None:
-        schedules.setdefault((*sorted(cfg["erm"].items()), cfg["total_steps"]), (steps, rho))
+        ev = (pd.concat(parts, ignore_index=True).rename(columns={col: "mean_return"})
+              if parts else None)
+        drew.append(ev is not None and _band(ax, ev, list(logs), lab, colour))
+    if not drew[1]:
+        return True
+    key = _schedule([results.read_config(Path(p))["config"] for p in g.path])
+    if key is None:
+        return False
+    entry = schedules.setdefault(key, [[], set()])
+    entry[0].append(lab)
+    entry[1].update(int(s) for t in logs.values() for s in t.step)
+    return True
+
+
+def _key_caption(algo: str, env: str, axes: np.ndarray, schedules: dict, unscheduled: list) -> str:
+    said = [f"{where}, the {what}" for ax, where, (_, what) in
+            zip(axes, ("left", "right"), KEY_SHARES) if ax.lines]
+    text = (f"{algo.upper()} on {env}, over training (each train.csv window; mean ± std over "
+            f"seeds): {'; '.join(said)}")
+    if schedules:
+        text += "; dashed, ERM's scheduled fraction min(Prt_t, K_t)"
+    if unscheduled:
+        text += (f"; no schedule drawn for {', '.join(unscheduled)}, whose runs do not all "
+                 "record the same fraction schedule")
+    return text
 
 
 def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
@@ -155,25 +182,26 @@ def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
     done = runs[runs.status == "done"]
     for (algo, env), cell in done.groupby(["algo", "env"], sort=True):
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
-        schedules: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-        for (variant, lab), g in cell.groupby(["variant", "label"], sort=False):
-            _key_row(axes, g, lab, COLOURS.get(variant), schedules)
-        for steps, rho in schedules.values():
-            axes[1].plot(steps, rho, "k--", lw=0.9, label="scheduled min(Prt_t, K_t)"
-                         if len(schedules) == 1 else None)
+        schedules: dict[tuple, list] = {}
+        unscheduled = [lab for (variant, lab), g in cell.groupby(["variant", "label"], sort=False)
+                       if not _key_row(axes, g, lab, COLOURS.get(variant), schedules)]
         if not any(ax.lines for ax in axes):
             plt.close(fig)
             continue
+        caption = _key_caption(algo, env, axes, schedules, unscheduled)
+        for key, (labels, steps) in schedules.items():
+            t = np.array(sorted(steps))
+            axes[1].plot(t, _scheduled(key, t), "k--", lw=0.9, label="scheduled min(Prt_t, K_t)"
+                         + ("" if len(schedules) == 1 else f" of {', '.join(labels)}"))
         for ax, (_, title) in zip(axes, KEY_SHARES):
             ax.set(title=f"{env}: {title}", xlabel="environment steps", ylabel="share")
             if ax.lines:
                 ax.legend(fontsize=8)
+            else:
+                ax.text(0.5, 0.5, "not logged", ha="center", transform=ax.transAxes)
         stem = f"key_{algo}_{env.replace(':', '_').replace('/', '_')}"
         save(fig, out, stem)
-        figs.append((stem, f"{algo.upper()} on {env}, over training: the share of steps AN2N "
-                           "flagged key and the share of key rows in the minibatches (each "
-                           "train.csv window; mean ± std over seeds), the dashed line ERM's "
-                           "scheduled fraction"))
+        figs.append((stem, caption))
     return figs
 
 

@@ -7,6 +7,7 @@ imports JAX, so it starts fast on a laptop that holds nothing but the results.
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -228,17 +229,33 @@ def beside_paper(t: pd.DataFrame) -> pd.DataFrame | None:
 KEY_COLUMNS = ("key_fraction_generated", "key_fraction_batch")
 
 
+def read_train(run: Path, warn: bool = False) -> pd.DataFrame | None:
+    """A run's train.csv, or None where it is missing or cannot be read (then, with `warn`, one
+    line on stderr: the figures and the key table leave that run out, nothing else needs it)."""
+    path = run / results.TRAIN
+    if not path.is_file():
+        return None
+    try:
+        t = pd.read_csv(path)
+    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+    else:
+        if "step" in t.columns:
+            return t
+        why = "no 'step' column"
+    if warn:
+        print(f"report: left out {path}: {why}", file=sys.stderr)
+    return None
+
+
 def key_fractions(runs: pd.DataFrame) -> pd.DataFrame:
     """Per row and env, over the finished runs that log them: the share of steps flagged key and
     the share of key transitions in the minibatches, each run's mean over its train.csv rows
     after warm-up, then mean ± std over seeds."""
     rows = []
     for r in runs[runs.status == DONE].itertuples():
-        path = Path(r.path) / results.TRAIN
-        if not path.is_file():
-            continue
-        t = pd.read_csv(path)
-        if not set(KEY_COLUMNS) & set(t.columns):
+        t = read_train(Path(r.path), warn=True)
+        if t is None or not set(KEY_COLUMNS) & set(t.columns):
             continue
         warmup = results.read_config(Path(r.path))["config"].get("warmup_steps", 0)
         learning = t[t.step > warmup]

@@ -94,7 +94,7 @@ def family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis,
     rows = _judge(_cells(sc, pairs), arms, analysis, planned or {}, seed, "planned")
     rows += _judge(_cells(sc, others), arms, analysis, planned or {}, seed, "--against")
     table = pd.DataFrame(rows)
-    return Family(table, _notes(sc, analysis, pairs, table))
+    return Family(table, _notes(sc, analysis, pairs, table, planned or {}))
 
 
 def _judge(cells: list, arms: Arms, analysis: Analysis, planned: dict, seed: int,
@@ -159,7 +159,8 @@ def _row(algo: str, env: str, x: str, y: str, xs: np.ndarray, ys: np.ndarray, st
                 min_p=smallest_p(len(xs), len(ys)), family=name, _x=xs, _y=ys)
 
 
-def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame) -> list[str]:
+def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame,
+           planned: dict[tuple[str, str, str], int]) -> list[str]:
     when = {"before": "declared before the runs", "after": "declared after the runs (post hoc: "
             "chosen knowing the results, so its p-values are descriptive)",
             "none": "not declared in advance: the defaults (every variant against its "
@@ -170,8 +171,8 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
     declared = ", ".join(f"{x} > {y}" for x, y in pairs) or "none"
     notes = [f"The analysis was {when}. Metric: {analysis.describe_metric()} "
              f"({analysis.metric}); planned, in each algorithm and env: {declared}; "
-             f"{len(plan)} of them with finished runs on both arms, Holm-corrected over that "
-             f"family at alpha {analysis.alpha:g}{stages}."]
+             f"{len(plan)} comparisons (a pair in an algorithm and env) with finished runs on "
+             f"both arms, Holm-corrected over that family at alpha {analysis.alpha:g}{stages}."]
     if len(rows) > len(plan):
         notes.append(f"The {len(rows) - len(plan)} comparisons that --against adds are not in the "
                      "plan: they form a family of their own (Holm over them alone) and change no "
@@ -194,8 +195,9 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
                 h, p = stats.kruskal(*groups)
             except ValueError:  # every value equal
                 continue
-            interim = len(plan) and plan[(plan.algo == algo) & (plan.env == env)].verdict.str \
-                .startswith("interim").any()
+            have = g.variant.value_counts()
+            interim = any(n > have.get(v, 0) for (a, e, v), n in planned.items()
+                          if (a, e) == (algo, env))
             notes.append(f"{env}, {algo.upper()}: Kruskal-Wallis over its {len(groups)} arms, "
                          f"H = {h:.2f}, p = {p:.3f} (names no pair" + (
                              "; interim, as the planned seeds are not all done" if interim
