@@ -5,6 +5,7 @@ number belongs is refused with the flag's name. Stdlib only, like config.py.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from typing import Any, Literal
@@ -31,10 +32,19 @@ def _type_ok(value: Any, hint: Any) -> bool:
     return isinstance(value, hint)
 
 
+@functools.cache
+def _hints(cls: type) -> dict[str, Any]:
+    """A dataclass's resolved annotations, once per class: resolving evaluates every string
+    annotation of the class (`from __future__ import annotations`), and done per field it made
+    checking one RunConfig take ~70 ms, a 140-run grid's expansion ~10 s."""
+    return typing.get_type_hints(cls)
+
+
 def check_types(obj: Any, prefix: str = "") -> None:
     """The Python API gets no parsing: a string where a number belongs is refused here too."""
+    hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
-        value, hint = getattr(obj, f.name), typing.get_type_hints(type(obj))[f.name]
+        value, hint = getattr(obj, f.name), hints[f.name]
         if dataclasses.is_dataclass(value):
             check_types(value, f"{prefix}{f.name}.")
         elif not _type_ok(value, hint):
