@@ -172,4 +172,6 @@ def test_the_note_names_the_plan_before_a_planned_comparison_has_both_arms():
     assert fam.rows.empty
     assert "planned, in each algorithm and env: erm > base; 0 comparisons (a pair in an " \
         "algorithm and env) with finished runs on both arms" in fam.notes[0]
+    one = verdicts.family(*_runs({"base": [0, 1], "erm": [2, 3]}), plan).notes[0]
+    assert "; 1 comparison (a pair in an algorithm and env) with finished runs" in one
     assert fam.notes[1] == "No planned comparison has finished runs on both of its arms."
