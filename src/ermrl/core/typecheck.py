@@ -35,8 +35,8 @@ def _type_ok(value: Any, hint: Any) -> bool:
 @functools.cache
 def _hints(cls: type) -> dict[str, Any]:
     """A dataclass's resolved annotations, once per class: resolving evaluates every string
-    annotation of the class (`from __future__ import annotations`), and done per field it made
-    checking one RunConfig take ~70 ms, a 140-run grid's expansion ~10 s."""
+    annotation of the class (`from __future__ import annotations`); done once per field, it was
+    nearly all the time of checking a config, and a 140-run grid took seconds to expand."""
     return typing.get_type_hints(cls)
 
 
