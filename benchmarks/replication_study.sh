@@ -60,8 +60,9 @@ fi
 first_lines() {  # grid file, out folder: the first two lines of the sweep's --dry-run
   (cd "$CLONE" && .venv/bin/ermrl sweep --dry-run --file "$1" --out "$2" | sed -n 1,2p)
 }
-sweep() {  # grid file, out folder, workers; not where a sweep runs already (one per folder)
-  if first_lines "$1" "$2" | grep -q "a sweep is running here"; then
+sweep() {  # grid file, out folder, workers[, its first_lines when read already]; not where a
+           # sweep runs already (one per folder)
+  if { [ $# -ge 4 ] && echo "$4" || first_lines "$1" "$2"; } | grep -q "a sweep is running here"; then
     echo "$(basename "$2"): a sweep is running there already; to change its workers, stop it" \
       "(it resumes from its last checkpoint) and run this again"
     return
@@ -72,13 +73,13 @@ sweep() {  # grid file, out folder, workers; not where a sweep runs already (one
   echo "$(basename "$2"): started with $3 worker(s)"
 }
 hopper_grid=benchmarks/grids/ablation-sac-100k-hopper15.toml
-left=$(first_lines "$hopper_grid" "$hopper" | sed -n 1p)
-if [[ "$left" =~ ([0-9]+)\ runs,\ ([0-9]+)\ already\ done ]] \
+hopper_status=$(first_lines "$hopper_grid" "$hopper")
+if [[ "$hopper_status" =~ ([0-9]+)\ runs,\ ([0-9]+)\ already\ done ]] \
     && [ "${BASH_REMATCH[1]}" = "${BASH_REMATCH[2]}" ]; then
   echo "the Hopper grid is done; the TD3 grid gets both workers"
   sweep "$td3" "$STUDY/runs/paper-td3-halfcheetah-1m" 2
 else
   sweep "$td3" "$STUDY/runs/paper-td3-halfcheetah-1m" 1
-  sweep "$hopper_grid" "$hopper" 1
+  sweep "$hopper_grid" "$hopper" 1 "$hopper_status"
 fi
 echo "logs: tail -f $STUDY/logs/*.log"

@@ -17,9 +17,11 @@ from ermrl.reports.report_html import make_report
 
 
 def fake_run(root, algo, variant, env, seed, returns, done=True, total=300):
-    replay, explore = {**VARIANTS, "random": ("uniform", "gaussian")}[variant]
+    """A finished run's folder; a `variant` of the grid's own naming is ERM with AN2N."""
+    known = {**VARIANTS, "random": ("uniform", "gaussian")}
+    replay, explore = known.get(variant, ("erm", "an2n"))
     cfg = RunConfig(algo=algo, env=env, seed=seed, replay=replay, explore=explore,
-                    total_steps=total)
+                    total_steps=total, variant_name=None if variant in known else variant)
     d = root / cfg.name
     d.mkdir(parents=True)
     results.write_config(d, to_dict(cfg), cfg.name, cfg.variant, 3, 1)

@@ -8,8 +8,6 @@ import json
 import numpy as np
 import pytest
 
-from ermrl.core import results
-from ermrl.core.config import RunConfig, to_dict
 from ermrl.reports import plots, report
 from ermrl.reports.report import ReportArgs
 from ermrl.reports.report_html import make_report
@@ -92,17 +90,9 @@ def write_train(run_dir, rows, columns=("step", "key_fraction_generated", "key_f
 
 
 def erm_row(root, variant, seeds, total, steps, gen, batch, **erm):
-    """An ERM row's runs (`variant` a name of its own but 'erm') with train.csv windows; `erm`
-    overrides config.json's ERM settings."""
+    """An ERM row's runs with train.csv windows; `erm` overrides config.json's ERM settings."""
     for seed in seeds:
-        made = root if variant == "erm" else root.parent / f"made-{variant}"
-        name = fake_run(made, "td3", "erm", "Hopper-v5", seed, [0.0, 1.0], total=total)
-        if variant != "erm":  # the folder and config.json of a grid's own variant
-            cfg = RunConfig(algo="td3", env="Hopper-v5", seed=seed, replay="erm", explore="an2n",
-                            total_steps=total, variant_name=variant)
-            (made / name).rename(root / cfg.name)
-            name = cfg.name
-            results.write_config(root / name, to_dict(cfg), cfg.name, cfg.variant, 3, 1)
+        name = fake_run(root, "td3", variant, "Hopper-v5", seed, [0.0, 1.0], total=total)
         write_train(root / name, [dict(step=s, key_fraction_generated=g, key_fraction_batch=b)
                                   for s, g, b in zip(steps[seed], gen[seed], batch[seed])])
         if erm:

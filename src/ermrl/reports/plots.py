@@ -20,7 +20,7 @@ import pandas as pd
 from ermrl.core import results
 from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import LEARNERS
-from ermrl.reports.report import read_train
+from ermrl.reports.report import read_train, task
 
 Figure = tuple[str, str]
 PAPER_STEPS = 1_000_000  # the paper trains every learner for 1M steps and reads Table 1 there
@@ -68,8 +68,7 @@ def _paper_mark(ax: plt.Axes, paper: pd.DataFrame | None, lab: str, env: str,
     as a target. `k` shifts the marks of a panel's rows apart."""
     if paper is None or steps != {PAPER_STEPS}:
         return False
-    task = env.rsplit("-v", 1)[0]
-    cell = paper[(paper.row == lab) & (paper.env.str.rsplit("-v", n=1).str[0] == task)]
+    cell = paper[(paper.row == lab) & (task(paper.env) == task(pd.Series([env]))[0])]
     if cell.empty:
         return False
     colour = ax.lines[-1].get_color()

@@ -210,11 +210,17 @@ def paper_table() -> pd.DataFrame:
     return pd.read_csv(StringIO(text), comment="#")
 
 
+def task(envs: pd.Series) -> pd.Series:
+    """Env ids without their version ('HalfCheetah-v5' -> 'HalfCheetah'): how ours meet the
+    paper's -v2 ones."""
+    return envs.str.replace(r"-v\d+$", "", regex=True)
+
+
 def beside_paper(t: pd.DataFrame) -> pd.DataFrame | None:
     """Our final-return cells next to the paper's, matched on the env's name without version."""
     p = paper_table()
-    p["base"] = p.env.str.replace(r"-v\d+$", "", regex=True)
-    ours = t.assign(base=t.env.str.replace(r"-v\d+$", "", regex=True))
+    p["base"] = task(p.env)
+    ours = t.assign(base=task(t.env))
     m = ours.merge(p, on=["row", "base"], how="inner", suffixes=("", "_paper"))
     if m.empty:
         return None

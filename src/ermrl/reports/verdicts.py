@@ -172,8 +172,8 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
     notes = [f"The analysis was {when}. Metric: {analysis.describe_metric()} "
              f"({analysis.metric}); planned, in each algorithm and env: {declared}; "
              f"{len(plan)} comparison{'' if len(plan) == 1 else 's'} (a pair in an algorithm "
-             f"and env) with finished runs on "
-             f"both arms, Holm-corrected over that family at alpha {analysis.alpha:g}{stages}."]
+             f"and env) with finished runs on both arms, Holm-corrected over that family at "
+             f"alpha {analysis.alpha:g}{stages}."]
     if len(rows) > len(plan):
         notes.append(f"The {len(rows) - len(plan)} comparisons that --against adds are not in the "
                      "plan: they form a family of their own (Holm over them alone) and change no "
