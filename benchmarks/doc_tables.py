@@ -6,6 +6,13 @@ report's report.md and says which differ; `--write` puts the report's tables in 
 
     ermrl report benchmarks/results/ablation-sac-100k --against erm --no-paper --out /tmp/r
     python benchmarks/doc_tables.py docs/ablation.md "## Results: HalfCheetah-v5" /tmp/r
+
+A section runs from its header line to the next heading of any level, so a `###` subsection
+can show another report's tables (ablation.md's Hopper section holds the five-seed report and,
+below it, the fifteen-seed one). `--only PREFIX` (repeatable) keeps the report's tables whose
+`## ` heading starts with PREFIX, for a section that shows a few of a report's tables:
+
+    python benchmarks/doc_tables.py docs/ablation.md "### Seeds 25-70 only" /tmp/r2 --only Verdicts
 """
 
 from __future__ import annotations
@@ -30,12 +37,38 @@ def tables(lines: list[str]) -> list[tuple[int, int]]:
     return out
 
 
+def headings(lines: list[str]) -> list[int]:
+    """Indices of the Markdown heading lines, leaving out fenced code (a `# comment` in bash)."""
+    out, fenced = [], False
+    for i, line in enumerate(lines):
+        if line.startswith("```"):
+            fenced = not fenced
+        elif not fenced and line.startswith("#"):
+            out.append(i)
+    return out
+
+
 def section(lines: list[str], header: str) -> tuple[int, int]:
     if header not in lines:
         sys.exit(f"doc_tables: no line '{header}' in the doc; give the section's header line")
     start = lines.index(header)
-    end = next((i for i in range(start + 1, len(lines)) if lines[i].startswith("## ")), len(lines))
+    end = next((i for i in headings(lines) if i > start), len(lines))
     return start, end
+
+
+def report_tables(rep: list[str], only: list[str]) -> list[list[str]]:
+    """The report's tables after its run list, each kept where `only` is empty or its `## `
+    heading starts with one of `only`."""
+    first = next(i for i, line in enumerate(rep) if line.startswith("## Table 1"))
+    heads = [i for i in headings(rep) if rep[i].startswith("## ")]
+    out = []
+    for i, j in tables(rep):
+        if i <= first:  # not the list of unfinished runs
+            continue
+        title = rep[max(h for h in heads if h < i)][3:]
+        if not only or any(title.startswith(p) for p in only):
+            out.append(rep[i:j])
+    return out
 
 
 def main() -> int:
@@ -43,14 +76,15 @@ def main() -> int:
     p.add_argument("doc", type=Path)
     p.add_argument("header", help="the section's header line, e.g. '## Results: Hopper-v5'")
     p.add_argument("report", type=Path, help="the folder `ermrl report --out` wrote")
+    p.add_argument("--only", action="append", default=[], metavar="PREFIX",
+                   help="keep the report's tables under a '## ' heading starting with PREFIX")
     p.add_argument("--write", action="store_true", help="replace the section's tables")
     a = p.parse_args()
     doc = a.doc.read_text().split("\n")
     rep = (a.report / "report.md").read_text().split("\n")
     lo, hi = section(doc, a.header)
     mine = [(i, j) for i, j in tables(doc) if lo < i < hi]
-    first = next(i for i, line in enumerate(rep) if line.startswith("## Table 1"))
-    theirs = [rep[i:j] for i, j in tables(rep) if i > first]  # not the list of unfinished runs
+    theirs = report_tables(rep, a.only)
     if len(mine) != len(theirs):
         print(f"the section has {len(mine)} tables, the report {len(theirs)}")
         return 1
