@@ -242,6 +242,10 @@ def test_seeds_keeps_those_seeds_only(runs_dir, tmp_path):
     make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200, seeds=(1, 2)))
     seen = pd.read_csv(out / "runs.csv")
     assert set(seen.seed) == {1, 2} and "seed 0" not in (out / "final_by_seed.md").read_text()
+    md = (out / "report.md").read_text()
+    assert "Seeds 1, 2 only (--seeds): the folder's runs of other seeds are left out" in md
+    make_report(ReportArgs(runs_dir=runs_dir, out=tmp_path / "all", reps=200))
+    assert "(--seeds)" not in (tmp_path / "all" / "report.md").read_text()
     with pytest.raises(Exception, match="--seeds: no run of seed 7"):
         make_report(ReportArgs(runs_dir=runs_dir, out=tmp_path / "never", seeds=(7,)))
     assert not (tmp_path / "never").exists()

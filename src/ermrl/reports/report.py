@@ -54,7 +54,8 @@ class ReportArgs:
     video_seconds: float = 5.0
     """Length of each clip with --videos."""
     seeds: tuple[int, ...] = ()
-    """Only these seeds (e.g. a declared secondary analysis on the new seeds); default all."""
+    """Only these seeds (e.g. a declared secondary analysis on the new seeds); default all. The
+    status section says so, and the planned seeds the verdicts count become these."""
 
 
 def label(algo: str, variant: str) -> str:

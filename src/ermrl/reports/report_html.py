@@ -207,13 +207,16 @@ def code_versions(runs: pd.DataFrame) -> str:
     return text + "."
 
 
-def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
+def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> dict[str, Any]:
     _csv(runs.drop(columns=["order"]), out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
                                  (report.DONE, report.UNFINISHED, report.MISSING, report.DAMAGED))
     code = code_versions(runs)
+    if seeds:  # a subset must say so where the tables start, or it reads as the whole folder
+        code = (f"Seeds {', '.join(map(str, sorted(seeds)))} only (--seeds): the folder's runs "
+                f"of other seeds are left out of every table and test. {code}").strip()
     if not_done.empty:
         return dict(title=title, md=f"Every run is finished. {code}",
                     html=f"<p>Every run is finished. {html.escape(code)}</p>")
@@ -227,7 +230,7 @@ def status_table(runs: pd.DataFrame, out: Path) -> dict[str, Any]:
 
 def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
     out: Path = args.out
-    status = status_table(runs, out)
+    status = status_table(runs, out, args.seeds)
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
     sc = report.scores(runs, evals)
     sections = [status, *tables(runs, sc, out, args.paper)]
