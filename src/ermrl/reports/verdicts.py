@@ -200,7 +200,7 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
             interim = any(n > have.get(v, 0) for (a, e, v), n in planned.items()
                           if (a, e) == (algo, env))
             notes.append(f"{env}, {algo.upper()}: Kruskal-Wallis over its {len(groups)} arms, "
-                         f"H = {h:.2f}, p = {p:.3f} (names no pair" + (
+                         f"H = {h:.2f}, p = {_p(p)} (names no pair" + (
                              "; interim, as the planned seeds are not all done" if interim
                              else "") + ").")
     return notes
