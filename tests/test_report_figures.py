@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from matplotlib.colors import to_hex
 
 from ermrl.reports import plots, report
 from ermrl.reports.report import ReportArgs
@@ -176,3 +177,33 @@ def test_a_report_without_key_logs_has_no_key_figure(tmp_path):
     out = tmp_path / "rep"
     make_report(ReportArgs(root, out=out, reps=200))
     assert not list(out.glob("key_*")) and (out / "curves_td3.png").is_file()
+
+
+def test_a_grids_own_variants_get_colours_of_their_own_in_every_figure(tmp_path, figures):
+    """matplotlib's cycle starts at base's blue: a grid's own variant names (erm-var, ...) once
+    took it, so SAC and SAC+ERM-VAR were drawn alike."""
+    root, total = tmp_path / "runs", 10_000
+    erm_row(root, "erm-var", (0, 1), total, {0: STEPS, 1: STEPS}, GEN, BATCH)
+    erm_row(root, "erm-var-uniform-within", (0, 1), total, {0: STEPS, 1: STEPS}, GEN, BATCH)
+    for seed in (0, 1):
+        fake_run(root, "td3", "base", "Hopper-v5", seed, [0.0, 1.0], total=total)
+        fake_run(root, "td3", "linear", "Hopper-v5", seed, [0.0, 2.0], total=total)
+    runs, evals = report.load_runs(root)
+    plots.curves(runs, evals, tmp_path)
+    plots.key_shares(runs, tmp_path)
+    (ax,) = figures["curves_td3"].axes
+    curve = {line.get_label().split(" (n=")[0]: to_hex(line.get_color()) for line in ax.lines}
+    assert len(curve) == 4 and len(set(curve.values())) == 4  # as drawn: 'tab:blue' is C0
+    assert curve["TD3"] == to_hex(plots.COLOURS["base"])
+    assert curve["TD3+LINEAR"] == to_hex(plots.COLOURS["linear"])
+    flagged, _ = figures["key_td3_Hopper-v5"].axes
+    key = {line.get_label().split(" (n=")[0]: to_hex(line.get_color()) for line in flagged.lines}
+    assert key == {k: curve[k] for k in ("TD3+ERM-VAR", "TD3+ERM-VAR-UNIFORM-WITHIN")}
+
+
+def test_palette_keeps_fixed_colours_and_never_repeats_within_ten():
+    p = plots.palette(["base", "x", "erm", "y", "x"])
+    assert p["base"] == "tab:blue" and p["erm"] == "tab:red"
+    assert p["x"] == "tab:orange" and p["y"] == "tab:green"
+    many = plots.palette([f"v{i}" for i in range(10)])
+    assert len(set(many.values())) == 10

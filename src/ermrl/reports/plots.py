@@ -27,6 +27,19 @@ PAPER_STEPS = 1_000_000  # the paper trains every learner for 1M steps and reads
 COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": "tab:orange",
            "per": "tab:purple", "lap": "tab:brown", "pal": "tab:pink", "ere": "tab:olive",
            "cer": "tab:cyan"}
+TAB10 = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+         "tab:gray", "tab:olive", "tab:cyan")
+
+
+def palette(variants: list[str]) -> dict[str, str]:
+    """A colour per variant: the fixed one of COLOURS where it has one, else the next of the
+    tab10 colours the others do not take (matplotlib's own cycle starts at base's blue), in
+    the order given; the same variants get the same colours in every figure of a report."""
+    names = list(dict.fromkeys(variants))
+    fixed = {v: COLOURS[v] for v in names if v in COLOURS}
+    free = [c for c in TAB10 if c not in fixed.values()] or list(TAB10)
+    others = [v for v in names if v not in fixed]
+    return {**fixed, **{v: free[i % len(free)] for i, v in enumerate(others)}}
 
 
 def save(fig: plt.Figure, out: Path, stem: str) -> None:
@@ -86,12 +99,13 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
     done = runs[runs.status == "done"]
     envs, figs = sorted(done.env.unique()), []
     for algo in [a for a in LEARNERS if a in set(done.algo)]:
+        colours = palette(list(done[done.algo == algo].variant))
         fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
         marked = False
         for ax, env in zip(axes[0], envs):
             for k, ((variant, lab), g) in enumerate(done[(done.algo == algo) & (
                     done.env == env)].groupby(["variant", "label"], sort=False)):
-                if _band(ax, evals, list(g.name), lab, COLOURS.get(variant)):
+                if _band(ax, evals, list(g.name), lab, colours[variant]):
                     marked |= _paper_mark(ax, paper, lab, env, set(g.total_steps.astype(int)), k)
             _finish(ax, env)
         save(fig, out, f"curves_{algo}")
@@ -180,10 +194,11 @@ def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
     figs = []
     done = runs[runs.status == "done"]
     for (algo, env), cell in done.groupby(["algo", "env"], sort=True):
+        colours = palette(list(done[done.algo == algo].variant))  # as in curves_<algo>
         fig, axes = plt.subplots(1, 2, figsize=(10, 3.4))
         schedules: dict[tuple, list] = {}
         unscheduled = [lab for (variant, lab), g in cell.groupby(["variant", "label"], sort=False)
-                       if not _key_row(axes, g, lab, COLOURS.get(variant), schedules)]
+                       if not _key_row(axes, g, lab, colours[variant], schedules)]
         if not any(ax.lines for ax in axes):
             plt.close(fig)
             continue
