@@ -289,7 +289,8 @@ def intervals(agg: pd.DataFrame, out: Path) -> list[Figure]:
     m, lo, hi = (agg[c].to_numpy(float) for c in ("iqm", "ci_low", "ci_high"))
     ax.errorbar(m, y, xerr=np.stack([m - lo, hi - m]), fmt="o", capsize=4)
     ax.set_yticks(y, agg.row)
-    ax.set(xlabel="IQM of normalised final return (95% stratified bootstrap CI)")
+    # two lines: as one, the label overran the 6-inch figure beside long row labels
+    ax.set(xlabel="IQM of the normalised final return\n(95% stratified-bootstrap CI)")
     save(fig, out, "iqm")
     return [("iqm", "Interquartile mean over runs and tasks of the normalised final return, "
                     "with 95% stratified-bootstrap confidence intervals (rliable)")]
