@@ -139,7 +139,13 @@ def test_unequal_arms_interim_runs_and_a_family_that_never_shrinks():
     assert rows.loc["a", "p_holm"] == pytest.approx(min(1, 3 * rows.loc["a", "p"]))
     # b and c have five seeds: judged at stage 1 only, and not decided there
     assert list(rows.loc[["b", "c"], "stage"]) == [1, 1]
-    assert set(rows.loc[["b", "c"], "verdict"]) == {"not distinguishable"}
+    assert set(rows.loc[["b", "c"], "verdict"]) == {
+        "not distinguishable at stage 1 of 2; the plan's next look: 10 seeds a side at alpha 0.045"}
+    # at the last stage an undecided comparison is plainly not distinguishable
+    sc, ev = _runs({"base": list(range(10)), "erm": [v + 0.5 for v in range(10)]})
+    plan = Analysis("final", (("erm", "base"),), 0.05, (5, 10), (0.01, 0.045))
+    r = verdicts.family(sc, ev, plan).rows.iloc[0]
+    assert (r.stage, r.verdict) == (2, "not distinguishable")
 
 
 def test_against_pairs_are_a_family_of_their_own():

@@ -107,6 +107,11 @@ def _judge(cells: list, arms: Arms, analysis: Analysis, planned: dict, seed: int
             key = (r["algo"], r["env"], r["x"], r["y"])
             if key not in judged or judged[key]["verdict"] not in (AHEAD, BEHIND):
                 judged[key] = r
+    for r in judged.values():  # an undecided look before the last is not the design's end
+        if r["verdict"] == NOT and 0 < r["stage"] < len(analysis.stages):
+            k = r["stage"]
+            r["verdict"] = (f"{NOT} at stage {k} of {len(analysis.stages)}; the plan's next look: "
+                            f"{analysis.stages[k]} seeds a side at alpha {analysis.alphas[k]:g}")
     for algo, env, x, y in cells:  # too few seeds for the first look
         if (algo, env, x, y) not in judged:
             nx, ny = len(arms[(algo, env, x)]), len(arms[(algo, env, y)])
