@@ -38,6 +38,19 @@ if [ ! -d "$hopper" ]; then  # the five committed seeds of three arms are reused
     cp -r "$REPO/benchmarks/results/ablation-sac-100k-hopper/sac-$v-Hopper-v5-s$s" "$hopper/"
   done; done
 fi
+# Checkpoints live on this machine only. On another machine (or after the run folders were lost)
+# the finished runs committed under benchmarks/results/ are copied in, so the sweep counts them
+# done and only the unfinished ones start again.
+for grid in ablation-sac-100k-hopper15 paper-td3-halfcheetah-1m; do
+  for done in "$REPO/benchmarks/results/$grid"/*/DONE; do
+    [ -e "$done" ] || continue
+    run=$(dirname "$done")
+    if [ ! -e "$STUDY/runs/$grid/$(basename "$run")" ]; then
+      mkdir -p "$STUDY/runs/$grid" && cp -r "$run" "$STUDY/runs/$grid/"
+      echo "$grid: copied the committed $(basename "$run")"
+    fi
+  done
+done
 td3="$CLONE/benchmarks/grids/paper-td3-halfcheetah-1m.toml"
 if [ "$STAGE2" = 1 ]; then
   "$CLONE/.venv/bin/python" - "$td3" "$REPO/benchmarks/grids/paper-td3-halfcheetah-1m.toml" <<'EOF'
