@@ -32,15 +32,10 @@ if [ ! -x "$CLONE/.venv/bin/ermrl" ]; then
   (cd "$CLONE" && .venv/bin/pip install -q -c constraints.txt -e '.[report]')
 fi
 hopper="$STUDY/runs/ablation-sac-100k-hopper15"
-if [ ! -d "$hopper" ]; then  # the five committed seeds of three arms are reused as they are
-  mkdir -p "$hopper"
-  for v in base linear erm-var; do for s in 0 5 10 15 20; do
-    cp -r "$REPO/benchmarks/results/ablation-sac-100k-hopper/sac-$v-Hopper-v5-s$s" "$hopper/"
-  done; done
-fi
 # Checkpoints live on this machine only. On another machine (or after the run folders were lost)
 # the finished runs committed under benchmarks/results/ are copied in, so the sweep counts them
-# done and only the unfinished ones start again.
+# done and only the unfinished ones start again. (The Hopper grid's 15 reused runs, seeds 0-20 of
+# base, linear and erm-var, are committed there too, identical to ablation-sac-100k-hopper's.)
 for grid in ablation-sac-100k-hopper15 paper-td3-halfcheetah-1m; do
   for done in "$REPO/benchmarks/results/$grid"/*/DONE; do
     [ -e "$done" ] || continue
