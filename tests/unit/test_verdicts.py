@@ -125,7 +125,7 @@ def test_unequal_arms_interim_runs_and_a_family_that_never_shrinks():
     r = fam.rows.iloc[0]
     assert (r.n_x, r.n_y) == (3, 8)  # every finished seed of each arm, none cut
     assert r.p == pytest.approx(1 / math.comb(11, 3))  # {9,10,11} on top is the one extreme split
-    planned = {("td3", "E-v0", "base"): 8, ("td3", "E-v0", "erm"): 5}
+    planned = {("td3", "E-v0", "base"): tuple(range(8)), ("td3", "E-v0", "erm"): tuple(range(5))}
     fam = verdicts.family(sc, ev, Analysis("final", (("erm", "base"),)), planned=planned)
     assert fam.rows.iloc[0].verdict == "interim: 3/5 and 8/8 planned seeds"
     # stages: three planned comparisons, only one reaches stage 2; Holm still counts three
@@ -148,6 +148,26 @@ def test_unequal_arms_interim_runs_and_a_family_that_never_shrinks():
     assert (r.stage, r.verdict) == (2, "not distinguishable")
 
 
+def test_a_stage_is_judged_on_its_planned_seeds_only():
+    """Stage 1 is each arm's five smallest planned seeds: a later seed that finished first never
+    stands in for a missing one, and seeds beyond the stage do not enter it."""
+    plan = Analysis("final", (("erm", "base"),), 0.05, (5, 10), (0.01, 0.045), "before")
+    planned = {("td3", "E-v0", v): tuple(range(10)) for v in ("base", "erm")}
+    sc, ev = _runs({"base": [0, 1, 2, 3, 4], "erm": [10, 11, 12, 13, 14, 15]})
+    sc, ev = sc[sc.name != "td3-erm-E-v0-s4"], ev[ev.name != "td3-erm-E-v0-s4"]
+    r = verdicts.family(sc, ev, plan, planned=planned).rows.iloc[0]
+    # erm has five finished seeds (0-3 and 5), but stage 1 is seeds 0-4 and erm's seed 4 is missing
+    assert r.verdict == "no verdict: stage 1 needs seeds 0, 1, 2, 3, 4 of each arm; not done: erm seed 4"
+    # without the plan, each arm's finished seeds stand for it: 0-3 and 5 then make stage 1
+    assert verdicts.family(sc, ev, plan).rows.iloc[0].verdict == "ahead"
+    # seven seeds a side done: stage 1 uses seeds 0-4 only, and stage 2 waits for all ten
+    sc, ev = _runs({"base": [0, 1, 2, 3, 4, 50, 50], "erm": [10, 11, 12, 13, 14, -50, -50]})
+    r = verdicts.family(sc, ev, plan, planned=planned).rows.iloc[0]
+    assert (r.stage, r.n_x, r.n_y, r.verdict) == (1, 5, 5, "ahead")
+    assert r.mean_x - r.mean_y == pytest.approx(10)
+    assert r.p == pytest.approx(2 / 252)
+
+
 def test_against_pairs_are_a_family_of_their_own():
     sc, ev = _runs({"base": [0, 1, 2, 3, 4], "erm": [10, 11, 12, 13, 14], "lin": [5, 6, 7, 8, 9]})
     plan = Analysis("final", (("erm", "base"),), declared="before")
@@ -165,7 +185,7 @@ def test_kruskal_wallis_is_per_algorithm():
     kw = [n for n in fam.notes if "Kruskal" in n]
     assert len(kw) == 1 and "TD3: Kruskal-Wallis over its 3 arms" in kw[0]
     assert "interim" not in kw[0]
-    planned = {("td3", "E-v0", v): 5 for v in ("base", "erm", "lin")}
+    planned = {("td3", "E-v0", v): tuple(range(5)) for v in ("base", "erm", "lin")}
     kw = [n for n in verdicts.family(sc1, ev1, Analysis(), planned=planned).notes
           if "Kruskal" in n]
     assert kw[0].endswith("(names no pair; interim, as the planned seeds are not all done).")

@@ -82,7 +82,8 @@ def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, 
     report says that one row is ahead of another."""
     learners = sc[sc.algo != RANDOM]
     extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
-    planned = runs[runs.status != report.DAMAGED].groupby(["algo", "env", "variant"]).size()
+    planned = (runs[runs.status != report.DAMAGED].groupby(["algo", "env", "variant"]).seed
+               .agg(lambda s: tuple(sorted(s))))  # the manifest's missing runs included
     fam = verdicts.family(sc, evals, plan, extra, seed, planned.to_dict())
     notes = " ".join(fam.notes)
     if not fam.rows.empty:

@@ -6,8 +6,10 @@ means with Welch's 95% interval, the two-sided permutation p-value of that diffe
 seed), Holm's adjustment over the whole family, and the verdict: `ahead` / `behind` where the
 adjusted p is below alpha, else `not distinguishable`; and the seeds a side that the observed
 difference and spread would need for 80% power at alpha / (the family's size), never fewer than
-the permutation test needs to reach that level at all. With `stages`, each stage is judged on the
-first `stages[k]` seeds of each arm at `alphas[k]`; a comparison decided at a stage keeps that
+the permutation test needs to reach that level at all. With `stages`, stage k is judged at
+`alphas[k]` on the `stages[k]` smallest planned seeds of each arm (the grid's, from the sweep's
+manifest), and only once every one of them has finished on both arms: a later seed that happens
+to finish first never stands in for a missing one. A comparison decided at a stage keeps that
 verdict. This is the only place the report says that one row is ahead of another. No JAX.
 """
 
@@ -74,22 +76,24 @@ def _cells(sc: pd.DataFrame, pairs: list[tuple[str, str]]) -> list[tuple[str, st
     return out
 
 
-Arms = dict[tuple[str, str, str], np.ndarray]
+Arms = dict[tuple[str, str, str], pd.Series]  # the metric's value of each finished run, by seed
+Planned = dict[tuple[str, str, str], tuple[int, ...]]  # the seeds the grid asked of each arm
 
 
 def family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis,
            extra: list[tuple[str, str]] | None = None, seed: int = 0,
-           planned: dict[tuple[str, str, str], int] | None = None) -> Family:
+           planned: Planned | None = None) -> Family:
     """The planned comparisons judged on the finished runs, Holm over the planned family; the
     `extra` pairs (--against's) that the plan lacks form a second family of their own, so they
     never change a planned verdict. `planned`: the seeds the grid asked of each (algo, env,
-    variant); without stages, a comparison whose arms have not all finished is interim."""
+    variant), which fix each stage's seeds; without stages, a comparison whose arms have not all
+    finished is interim. Without `planned`, each arm's finished seeds stand for its plan."""
     variants = list(dict.fromkeys(sc[sc.algo != RANDOM].variant))
     pairs = list(dict.fromkeys(analysis.pairs(variants)))
     others = [(x, y) for x, y in dict.fromkeys(extra or []) if (x, y) not in pairs
               and (y, x) not in pairs]  # 'base > erm' is 'erm > base' read the other way
     sc = sc.assign(value=sc.name.map(metric_scores(sc, evals, analysis.metric)))
-    arms = {(a, e, v): g.sort_values("seed").value.to_numpy(float)
+    arms = {(a, e, v): g.set_index("seed").value.astype(float).sort_index()
             for (a, e, v), g in sc.groupby(["algo", "env", "variant"])}
     rows = _judge(_cells(sc, pairs), arms, analysis, planned or {}, seed, "planned")
     rows += _judge(_cells(sc, others), arms, analysis, planned or {}, seed, "--against")
@@ -97,7 +101,7 @@ def family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis,
     return Family(table, _notes(sc, analysis, pairs, table, planned or {}))
 
 
-def _judge(cells: list, arms: Arms, analysis: Analysis, planned: dict, seed: int,
+def _judge(cells: list, arms: Arms, analysis: Analysis, planned: Planned, seed: int,
            name: str) -> list[dict]:
     """One family's rows: at each look, Holm over all m of its comparisons (one not tested at
     that look counts as p = 1, so m never shrinks); a comparison decided at a look keeps it."""
@@ -112,32 +116,62 @@ def _judge(cells: list, arms: Arms, analysis: Analysis, planned: dict, seed: int
             k = r["stage"]
             r["verdict"] = (f"{NOT} at stage {k} of {len(analysis.stages)}; the plan's next look: "
                             f"{analysis.stages[k]} seeds a side at alpha {analysis.alphas[k]:g}")
-    for algo, env, x, y in cells:  # too few seeds for the first look
+    for algo, env, x, y in cells:  # the first look's seeds are not all done
         if (algo, env, x, y) not in judged:
             nx, ny = len(arms[(algo, env, x)]), len(arms[(algo, env, y)])
-            need = f"stage 1 needs {analysis.stages[0]}" if analysis.stages else "the test needs 2"
             judged[(algo, env, x, y)] = dict(algo=algo, env=env, x=x, y=y, n_x=nx, n_y=ny,
-                                             stage=0, family=name, verdict=f"no verdict: {need} "
-                                             f"seeds a side, {min(nx, ny)} done")
+                                             stage=0, family=name, verdict="no verdict: " + _short(
+                                                 (algo, env), (x, y), arms, analysis, planned))
     return [judged[c] for c in cells]
 
 
-def _look(cells: list, arms: Arms, look: tuple[int, int | None, float], planned: dict,
+def _stage_seeds(key: tuple[str, str, str], arms: Arms, planned: Planned, n: int) -> list[int]:
+    """The seeds of one arm that a look at n seeds a side uses: its n smallest planned ones."""
+    return sorted(planned.get(key) or arms[key].index)[:n]
+
+
+def _short(cell: tuple[str, str], pair: tuple[str, str], arms: Arms, analysis: Analysis,
+           planned: Planned) -> str:
+    """Why the first look cannot judge a comparison yet, naming the missing planned seeds."""
+    nx, ny = (len(arms[(*cell, v)]) for v in pair)
+    if not analysis.stages:
+        return f"the test needs 2 seeds a side, {min(nx, ny)} done"
+    n = analysis.stages[0]
+    want = {v: _stage_seeds((*cell, v), arms, planned, n) for v in pair}
+    missing = {v: [s for s in w if s not in arms[(*cell, v)].index] for v, w in want.items()}
+    if any(len(w) < n for w in want.values()) or not any(missing.values()):
+        return f"stage 1 needs {n} seeds a side, {min(nx, ny)} done"
+    same = want[pair[0]] == want[pair[1]]
+    seeds = (f"seeds {', '.join(map(str, want[pair[0]]))} of each arm" if same
+             else f"each arm's {n} smallest planned seeds")
+    return (f"stage 1 needs {seeds}; not done: " + "; ".join(
+        f"{v} seed{'s' if len(m) > 1 else ''} {', '.join(map(str, m))}"
+        for v, m in missing.items() if m))
+
+
+def _look(cells: list, arms: Arms, look: tuple[int, int | None, float], planned: Planned,
           seed: int, name: str) -> list[dict]:
-    """The comparisons one look can test (the first n seeds of each arm at a stage; every
-    finished seed without stages, interim while the grid's seeds are not all done)."""
+    """The comparisons one look can test (at a stage, each arm's n smallest planned seeds, all
+    finished; every finished seed without stages, interim while the grid's seeds are not all
+    done)."""
     stage, n, alpha = look
     if not cells:
         return []
     tested = []
     for algo, env, x, y in cells:
-        xs, ys = arms[(algo, env, x)], arms[(algo, env, y)]
-        if min(len(xs), len(ys)) < (n or 2):
-            continue
-        if n is not None:
-            xs, ys = xs[:n], ys[:n]
+        kx, ky = (algo, env, x), (algo, env, y)
+        if n is None:
+            xs, ys = arms[kx].to_numpy(), arms[ky].to_numpy()
+            if min(len(xs), len(ys)) < 2:
+                continue
+        else:
+            sx, sy = _stage_seeds(kx, arms, planned, n), _stage_seeds(ky, arms, planned, n)
+            if len(sx) < n or len(sy) < n or not (set(sx) <= set(arms[kx].index)
+                                                  and set(sy) <= set(arms[ky].index)):
+                continue
+            xs, ys = arms[kx].loc[sx].to_numpy(), arms[ky].loc[sy].to_numpy()
         r = _row(algo, env, x, y, xs, ys, stage, alpha, seed, name)
-        want = (planned.get((algo, env, x), len(xs)), planned.get((algo, env, y), len(ys)))
+        want = (len(planned.get(kx, xs)), len(planned.get(ky, ys)))
         if n is None and (len(xs) < want[0] or len(ys) < want[1]):
             r["verdict"] = f"interim: {len(xs)}/{want[0]} and {len(ys)}/{want[1]} planned seeds"
             r["p_holm"] = float("nan")
@@ -165,7 +199,7 @@ def _row(algo: str, env: str, x: str, y: str, xs: np.ndarray, ys: np.ndarray, st
 
 
 def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame,
-           planned: dict[tuple[str, str, str], int]) -> list[str]:
+           planned: Planned) -> list[str]:
     when = {"before": "declared before the runs", "after": "declared after the runs (post hoc: "
             "chosen knowing the results, so its p-values are descriptive)",
             "none": "not declared in advance: the defaults (every variant against its "
@@ -202,7 +236,7 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
             except ValueError:  # every value equal
                 continue
             have = g.variant.value_counts()
-            interim = any(n > have.get(v, 0) for (a, e, v), n in planned.items()
+            interim = any(len(n) > have.get(v, 0) for (a, e, v), n in planned.items()
                           if (a, e) == (algo, env))
             notes.append(f"{env}, {algo.upper()}: Kruskal-Wallis over its {len(groups)} arms, "
                          f"H = {h:.2f}, p = {_p(p)} (names no pair" + (
