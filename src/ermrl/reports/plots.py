@@ -47,7 +47,7 @@ def save(fig: plt.Figure, out: Path, stem: str) -> None:
     fig.tight_layout()
     for suffix, kw in ((".png", {"dpi": 110}), (".svg", {})):
         buf = io.BytesIO()
-        fig.savefig(buf, format=suffix[1:], **kw)
+        fig.savefig(buf, format=suffix[1:], bbox_inches="tight", **kw)  # with a legend below
         write_bytes_atomic(out / f"{stem}{suffix}", buf.getvalue())
     plt.close(fig)
 
@@ -66,9 +66,13 @@ def _band(ax: plt.Axes, evals: pd.DataFrame, names: list[str], text: str,
     return True
 
 
-def _finish(ax: plt.Axes, title: str) -> None:
+def _finish(ax: plt.Axes, title: str, below: bool = False) -> None:
+    """`below`: the legend under the axes (the paper's long labels would cover the curves'
+    ends, or run past the figure's edge)."""
     ax.set(title=title, xlabel="environment steps", ylabel="evaluation return")
-    if ax.lines:
+    if ax.lines and below:
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    elif ax.lines:
         ax.legend(fontsize=8)
     else:
         ax.text(0.5, 0.5, "no finished runs", ha="center", transform=ax.transAxes)
@@ -103,11 +107,13 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
         fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
         marked = False
         for ax, env in zip(axes[0], envs):
+            here = False
             for k, ((variant, lab), g) in enumerate(done[(done.algo == algo) & (
                     done.env == env)].groupby(["variant", "label"], sort=False)):
                 if _band(ax, evals, list(g.name), lab, colours[variant]):
-                    marked |= _paper_mark(ax, paper, lab, env, set(g.total_steps.astype(int)), k)
-            _finish(ax, env)
+                    here |= _paper_mark(ax, paper, lab, env, set(g.total_steps.astype(int)), k)
+            _finish(ax, env, below=here)
+            marked |= here
         save(fig, out, f"curves_{algo}")
         figs.append((f"curves_{algo}", f"{algo.upper()}, each variant: mean ± std over "
                                        "seeds of the deterministic evaluation return" + (
