@@ -249,3 +249,38 @@ def test_seeds_keeps_those_seeds_only(runs_dir, tmp_path):
     with pytest.raises(Exception, match="--seeds: no run of seed 7"):
         make_report(ReportArgs(runs_dir=runs_dir, out=tmp_path / "never", seeds=(7,)))
     assert not (tmp_path / "never").exists()
+
+
+def test_a_stage_takes_the_manifests_seeds_whatever_else_the_folder_holds(tmp_path):
+    """Stage 1 is the manifest's seeds 0-4 of each arm. erm seed 4 is damaged and seed 3 missing;
+    a finished seed 5 (the plan's stage 2) and a folder added by hand (seed 12, not in the
+    manifest) must not stand in for them, so the row waits and names the two seeds."""
+    from ermrl.studies import analysis
+
+    root, names = tmp_path / "runs", {}
+    for v, shift in (("base", 0.0), ("erm", 50.0)):
+        for s in range(6):
+            if (v, s) != ("erm", 3):
+                names[v, s] = fake_run(root, "td3", v, "Hopper-v5", s, [0.0, s + shift])
+    fake_run(root, "td3", "erm", "Hopper-v5", 12, [0.0, 99.0])  # not the plan's
+    (root / names["erm", 4] / "config.json").write_text("{garbled")
+    manifest = {"format": 1, "runs": {f"td3-{v}-Hopper-v5-s{s}": dict(
+        algo="td3", variant=v, env="Hopper-v5", seed=s, total_steps=300)
+        for v in ("base", "erm") for s in range(10)}}
+    (root / "sweep.json").write_text(json.dumps(manifest))
+    analysis.write(root, analysis.Analysis("final", (("erm", "base"),), 0.05, (5, 10),
+                                           (0.01, 0.045), "before"))
+    out = tmp_path / "rep"
+    assert make_report(ReportArgs(runs_dir=root, out=out, reps=200)) == 0
+    v = pd.read_csv(out / "verdicts.csv").iloc[0]
+    assert v.verdict == ("no verdict: stage 1 needs seeds 0, 1, 2, 3, 4 of each arm; "
+                         "not done: erm seeds 3, 4")
+    runs, _ = report.load_runs(root)
+    bad = runs[runs.status == report.DAMAGED].iloc[0]
+    assert (bad.variant, bad.seed) == ("erm", 4)  # a damaged run keeps its place in the plan
+    assert report.planned_seeds(runs)[("td3", "Hopper-v5", "erm")] == tuple(range(10))
+    # --seeds: the plan becomes the seeds kept, here four a side, fewer than stage 1's five
+    assert make_report(ReportArgs(runs_dir=root, out=tmp_path / "sub", reps=200,
+                                  seeds=(0, 1, 2, 5))) == 0
+    v = pd.read_csv(tmp_path / "sub" / "verdicts.csv").iloc[0]
+    assert v.verdict == "no verdict: stage 1 needs 5 seeds a side, 4 done"

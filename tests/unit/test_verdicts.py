@@ -166,6 +166,27 @@ def test_a_stage_is_judged_on_its_planned_seeds_only():
     assert (r.stage, r.n_x, r.n_y, r.verdict) == (1, 5, 5, "ahead")
     assert r.mean_x - r.mean_y == pytest.approx(10)
     assert r.p == pytest.approx(2 / 252)
+    # stage 2: seeds 0-8 and 10 finished on erm, planned 0-9; seed 10 must not stand in for 9.
+    # Stage 1 cannot decide (2 comparisons: 2 x 2/252 >= 0.01); seeds 0-9 would be 'ahead'.
+    two = Analysis("final", (("erm", "base"), ("lin", "base")), 0.05, (5, 10), (0.01, 0.045))
+    planned = {("td3", "E-v0", v): tuple(range(10)) for v in ("base", "erm", "lin")}
+    sc, ev = _runs({"base": list(range(11)), "erm": [v + 30 for v in range(11)],
+                    "lin": list(range(11))})
+    sc, ev = sc[sc.name != "td3-erm-E-v0-s9"], ev[ev.name != "td3-erm-E-v0-s9"]
+    rows = verdicts.family(sc, ev, two, planned=planned).rows.set_index("x")
+    assert rows.loc["erm", "stage"] == 1 and rows.loc["erm", "verdict"].startswith(
+        "not distinguishable at stage 1 of 2")
+    # with its seed 9 done, erm is 'ahead' at stage 2: the missing seed is what held it back
+    sc2, ev2 = _runs({"base": list(range(10)), "erm": [v + 30 for v in range(10)],
+                      "lin": list(range(10))})
+    assert verdicts.family(sc2, ev2, two, planned=planned).rows.set_index("x").loc[
+        "erm", "verdict"] == "ahead"
+    # arms with different planned seeds: the message says so rather than listing one arm's
+    planned = {("td3", "E-v0", "base"): tuple(range(10)), ("td3", "E-v0", "erm"): (1, 2, 3, 4, 6)}
+    sc, ev = _runs({"base": [0, 1, 2, 3, 4], "erm": [9, 9, 9, 9, 9]})
+    r = verdicts.family(sc, ev, plan, planned=planned).rows.iloc[0]
+    assert r.verdict == ("no verdict: stage 1 needs each arm's 5 smallest planned seeds; "
+                         "not done: erm seed 6")
 
 
 def test_against_pairs_are_a_family_of_their_own():

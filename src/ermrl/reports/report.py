@@ -76,10 +76,13 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     if not root.is_dir():
         raise RunDirError(f"'{root}' is not a folder of runs")
     runs, evals = [], []
+    manifest = (results.read_json(root / results.MANIFEST)["runs"]
+                if (root / results.MANIFEST).is_file() else {})
     for d in find_runs(root):
-        if (why := results.damage(d)) is not None:
-            runs.append(dict(name=d.name, algo="?", variant="?", env="?", seed=-1, total_steps=0,
-                             status=DAMAGED, last_step=0, path=str(d), reason=why))
+        if (why := results.damage(d)) is not None:  # what it was, where the sweep's manifest says
+            m = manifest.get(d.name, dict(algo="?", variant="?", env="?", seed=-1, total_steps=0))
+            runs.append(dict(name=d.name, **m, status=DAMAGED, last_step=0, path=str(d),
+                             reason=why, listed=d.name in manifest))
             continue
         info = results.read_config(d)
         c = info["config"]
@@ -91,15 +94,15 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         codes = [code_id(info), *(code_id({"provenance": r}) for r in info.get("resumes", []))]
         runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"],
                          seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
-                         last_step=last, path=str(d), reason="",
+                         last_step=last, path=str(d), reason="", listed=name in manifest,
                          code=",".join(dict.fromkeys(x or UNKNOWN for x in codes))))
         if len(ev):
             evals.append(ev[["step", "mean_return"]].assign(name=name))
     seen = {r["name"] for r in runs}
-    if (root / results.MANIFEST).is_file():
-        for name, m in results.read_json(root / results.MANIFEST)["runs"].items():
-            if name not in seen:
-                runs.append(dict(name=name, **m, status=MISSING, last_step=0, path="", reason=""))
+    for name, m in manifest.items():
+        if name not in seen:
+            runs.append(dict(name=name, **m, status=MISSING, last_step=0, path="", reason="",
+                             listed=True))
     if not runs:
         raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
                           "'ermrl sweep' or 'ermrl train' first")
@@ -117,6 +120,17 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
                    for a, v in zip(df.algo, df.variant)]
     ev = (pd.concat(evals) if evals else pd.DataFrame(columns=["step", "mean_return", "name"]))
     return df.sort_values(["order", "env", "seed"]).reset_index(drop=True), ev
+
+
+def planned_seeds(runs: pd.DataFrame) -> dict[tuple[str, str, str], tuple[int, ...]]:
+    """The seeds the plan asked of each (algo, env, variant): the sweep's manifest's for an arm it
+    lists (its missing and damaged runs included, a folder added by hand not), else the seeds of
+    the arm's folders. A staged analysis takes each stage's seeds from these."""
+    keys = list(zip(runs.algo, runs.env, runs.variant))
+    listed = {k for k, on in zip(keys, runs.listed) if on}
+    keep = [(on or k not in listed) and k[0] != "?" for k, on in zip(keys, runs.listed)]
+    return {k: tuple(sorted(set(g.seed.astype(int))))
+            for k, g in runs[keep].groupby(["algo", "env", "variant"])}
 
 
 def _read_eval(path: Path) -> pd.DataFrame:

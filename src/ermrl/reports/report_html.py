@@ -76,15 +76,13 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
 Sections = list[dict[str, Any]]
 
 
-def verdict_sections(runs: pd.DataFrame, sc: pd.DataFrame, evals: pd.DataFrame, out: Path,
+def verdict_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: Path,
                      plan: Analysis, against: str | None, seed: int) -> Sections:
     """The declared analysis's verdicts, one table per env (verdicts.py): the only place the
-    report says that one row is ahead of another."""
+    report says that one row is ahead of another. `planned`: report.planned_seeds."""
     learners = sc[sc.algo != RANDOM]
     extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
-    planned = (runs[runs.status != report.DAMAGED].groupby(["algo", "env", "variant"]).seed
-               .agg(lambda s: tuple(sorted(s))))  # the manifest's missing runs included
-    fam = verdicts.family(sc, evals, plan, extra, seed, planned.to_dict())
+    fam = verdicts.family(sc, evals, plan, extra, seed, planned)
     notes = " ".join(fam.notes)
     if not fam.rows.empty:
         _csv(fam.rows, out / "verdicts.csv", index=False)
@@ -232,11 +230,12 @@ def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> 
 def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
     out: Path = args.out
     status = status_table(runs, out, args.seeds)
+    planned = report.planned_seeds(runs)  # a damaged run is still one the plan asked for
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
     sc = report.scores(runs, evals)
     sections = [status, *tables(runs, sc, out, args.paper)]
     if not sc[sc.algo != RANDOM].empty:
-        sections += verdict_sections(runs, sc, evals, out, plan, args.against, args.seed)
+        sections += verdict_sections(planned, sc, evals, out, plan, args.against, args.seed)
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):

@@ -127,7 +127,7 @@ def _judge(cells: list, arms: Arms, analysis: Analysis, planned: Planned, seed: 
 
 def _stage_seeds(key: tuple[str, str, str], arms: Arms, planned: Planned, n: int) -> list[int]:
     """The seeds of one arm that a look at n seeds a side uses: its n smallest planned ones."""
-    return sorted(planned.get(key) or arms[key].index)[:n]
+    return sorted(set(planned.get(key) or arms[key].index))[:n]
 
 
 def _short(cell: tuple[str, str], pair: tuple[str, str], arms: Arms, analysis: Analysis,
@@ -139,7 +139,7 @@ def _short(cell: tuple[str, str], pair: tuple[str, str], arms: Arms, analysis: A
     n = analysis.stages[0]
     want = {v: _stage_seeds((*cell, v), arms, planned, n) for v in pair}
     missing = {v: [s for s in w if s not in arms[(*cell, v)].index] for v, w in want.items()}
-    if any(len(w) < n for w in want.values()) or not any(missing.values()):
+    if any(len(w) < n for w in want.values()):  # fewer planned seeds than the stage
         return f"stage 1 needs {n} seeds a side, {min(nx, ny)} done"
     same = want[pair[0]] == want[pair[1]]
     seeds = (f"seeds {', '.join(map(str, want[pair[0]]))} of each arm" if same
@@ -171,9 +171,10 @@ def _look(cells: list, arms: Arms, look: tuple[int, int | None, float], planned:
                 continue
             xs, ys = arms[kx].loc[sx].to_numpy(), arms[ky].loc[sy].to_numpy()
         r = _row(algo, env, x, y, xs, ys, stage, alpha, seed, name)
-        want = (len(planned.get(kx, xs)), len(planned.get(ky, ys)))
-        if n is None and (len(xs) < want[0] or len(ys) < want[1]):
-            r["verdict"] = f"interim: {len(xs)}/{want[0]} and {len(ys)}/{want[1]} planned seeds"
+        want = [set(planned.get(k, ())) | set(arms[k].index) for k in (kx, ky)]
+        if n is None and any(w - set(arms[k].index) for w, k in zip(want, (kx, ky))):
+            r["verdict"] = (f"interim: {len(xs)}/{len(want[0])} and {len(ys)}/{len(want[1])} "
+                            "planned seeds")
             r["p_holm"] = float("nan")
         tested.append(r)
     final = [r for r in tested if "verdict" not in r]
@@ -235,8 +236,8 @@ def _notes(sc: pd.DataFrame, analysis: Analysis, pairs: list, rows: pd.DataFrame
                 h, p = stats.kruskal(*groups)
             except ValueError:  # every value equal
                 continue
-            have = g.variant.value_counts()
-            interim = any(len(n) > have.get(v, 0) for (a, e, v), n in planned.items()
+            have = {v: set(x.seed) for v, x in g.groupby("variant")}
+            interim = any(set(want) - have.get(v, set()) for (a, e, v), want in planned.items()
                           if (a, e) == (algo, env))
             notes.append(f"{env}, {algo.upper()}: Kruskal-Wallis over its {len(groups)} arms, "
                          f"H = {h:.2f}, p = {_p(p)} (names no pair" + (
