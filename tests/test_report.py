@@ -284,3 +284,17 @@ def test_a_stage_takes_the_manifests_seeds_whatever_else_the_folder_holds(tmp_pa
                                   seeds=(0, 1, 2, 5))) == 0
     v = pd.read_csv(tmp_path / "sub" / "verdicts.csv").iloc[0]
     assert v.verdict == "no verdict: stage 1 needs 5 seeds a side, 4 done"
+
+
+def test_normalised_scores_by_hand():
+    """0 = the random policy's mean where there is one, else the env's lowest run; 1 = the best
+    row's mean. Two arms 10 apart in mean with runs 300 apart stay on a sane scale."""
+    sc = pd.DataFrame(dict(env="E", algo="td3", label=["A"] * 3 + ["B"] * 3,
+                           final=[100.0, 250.0, 400.0, 110.0, 260.0, 410.0]))
+    got = stats.normalised(sc).score.to_numpy()
+    # lowest run 100, best row mean 260: unit 160
+    np.testing.assert_allclose(got, (sc.final.to_numpy() - 100.0) / 160.0)
+    assert got.max() < 2  # the lowest row's mean (250) as 0 gave a unit of 10: scores of -15 to 16
+    rnd = pd.DataFrame(dict(env="E", algo="random", label="Random", final=[0.0, 20.0]))
+    got = stats.normalised(pd.concat([sc, rnd])).set_index("label").score
+    np.testing.assert_allclose(got.loc["A"], (sc.final[:3].to_numpy() - 10.0) / 250.0)

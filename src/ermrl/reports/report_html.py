@@ -111,7 +111,7 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
                       "runs x tasks": [f"{r} x {t}" for r, t in zip(agg.runs, agg.tasks)]},
                      ).set_index(agg.row) if len(agg) else pd.DataFrame()
     zero = ("random policy" if (sc.algo == RANDOM).any()
-            else "lowest row's mean, as there are no random-policy runs")
+            else "lowest run's final return, as there are no random-policy runs")
     shown = [dict(title=f"IQM of the normalised final return (0 = {zero}, 1 = best row's "
                         f"mean per env), 95% stratified-bootstrap CIs, {reps} replications "
                         "(descriptive)",

@@ -16,14 +16,16 @@ from ermrl.reports.report import label
 
 
 def normalised(sc: pd.DataFrame) -> pd.DataFrame:
-    """Final returns rescaled per env: 0 is the random policy's mean (the lowest row mean when
-    there is no random row) and 1 the best row's mean. Where no row beats random (a task the
-    runs were too short to learn), the spread of the row means is the unit instead."""
+    """Final returns rescaled per env: 0 is the random policy's mean (the lowest run's return
+    when there is no random row) and 1 the best row's mean. Where no row beats random (a task
+    the runs were too short to learn), the spread of the row means is the unit instead. Not the
+    lowest row's mean as 0: where rows are close (two arms 40 apart, runs 3000 apart) that unit
+    blows every run's score up to tens."""
     out = []
     for _, g in sc.groupby("env"):
         means = g.groupby("label")["final"].mean()
         rnd = g[g.algo == RANDOM]["final"]
-        lo = rnd.mean() if len(rnd) else means.min()
+        lo = rnd.mean() if len(rnd) else g["final"].min()
         unit = means.max() - lo
         if unit <= 0:
             unit = (means.max() - means.min()) or 1.0
