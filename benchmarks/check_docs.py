@@ -7,6 +7,7 @@ table; the exit code is 1 if any section differs. About 5-10 s of one core per r
 
     python benchmarks/check_docs.py            # every section
     python benchmarks/check_docs.py hopper15   # the entries whose name contains 'hopper15'
+    python benchmarks/check_docs.py td3-1m     # replication.md's TD3 stages
 """
 
 from __future__ import annotations
@@ -33,6 +34,10 @@ SECTIONS: dict[str, tuple[str, str, str, list[str], list[str]]] = {
                              ["--only", "Verdicts"]),
     "paper4": ("docs/ablation.md", "## Results: Walker2d-v5 and Swimmer-v5", "paper4-100k",
                ["--no-paper"], []),
+    "td3-1m-stage1": ("docs/replication.md", "### TD3 on HalfCheetah-v5 at 1M steps: stage 1 "
+                      "(seeds 0, 5, 10, 15, 20), finished 2026-12-20 14:26 UTC",
+                      "paper-td3-halfcheetah-1m", ["--seeds", *map(str, range(0, 21, 5))],
+                      ["--only", "Verdicts"]),
 }
 
 
