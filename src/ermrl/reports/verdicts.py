@@ -171,10 +171,10 @@ def _look(cells: list, arms: Arms, look: tuple[int, int | None, float], planned:
                 continue
             xs, ys = arms[kx].loc[sx].to_numpy(), arms[ky].loc[sy].to_numpy()
         r = _row(algo, env, x, y, xs, ys, stage, alpha, seed, name)
-        want = [set(planned.get(k, ())) | set(arms[k].index) for k in (kx, ky)]
-        if n is None and any(w - set(arms[k].index) for w, k in zip(want, (kx, ky))):
-            r["verdict"] = (f"interim: {len(xs)}/{len(want[0])} and {len(ys)}/{len(want[1])} "
-                            "planned seeds")
+        todo = [set(planned.get(k, ())) - set(arms[k].index) for k in (kx, ky)]
+        if n is None and any(todo):  # here xs, ys are every finished seed
+            r["verdict"] = (f"interim: {len(xs)}/{len(xs) + len(todo[0])} and "
+                            f"{len(ys)}/{len(ys) + len(todo[1])} planned seeds")
             r["p_holm"] = float("nan")
         tested.append(r)
     final = [r for r in tested if "verdict" not in r]
