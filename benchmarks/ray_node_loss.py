@@ -150,13 +150,13 @@ def written(out: Path, node_tmp: Path, since: float) -> bool:
 
 
 def node_loss(cluster: Cluster, grid: Path, out: Path, shares: list[bool], timeout: float = 900
-              ) -> tuple[list[dict[str, int]], int, str]:
+              ) -> tuple[list[dict[str, tuple[int, int]]], int, str]:
     """A Ray sweep of `grid` into `out` on one worker node after another, `shares` saying whether
     each sees the folder. Each but the last is lost mid-run: once one of its runs has written a
     checkpoint, its ermrl workers are frozen (SIGSTOP, so that no run can finish in the meantime,
     however fast the machine), and once that checkpoint is on the driver the node is SIGKILLed
-    whole. Returns, for each kill, the step of each unfinished run's checkpoint on the driver,
-    the sweep's exit code and its output."""
+    whole. Returns, for each kill, checkpoint_steps (each unfinished run's checkpoint on the
+    driver), the sweep's exit code and its output."""
     node, since, held, frozen = cluster.add_node(shares[0]), time.time(), [], False
     env = {**os.environ, "ERMRL_RAY_RESOURCES": '{"worker_node": 1}'}
     log = out.with_name(out.name + ".log")
@@ -187,10 +187,15 @@ def node_loss(cluster: Cluster, grid: Path, out: Path, shares: list[bool], timeo
     return held, sweep.returncode, log.read_text()
 
 
-def checkpoint_steps(out: Path) -> dict[str, int]:
+def checkpoint_steps(out: Path) -> dict[str, tuple[int, int]]:
+    """Each unfinished run's checkpoint step on the driver, and how many resumes its config.json
+    then lists: the run's next resume is that one, from this checkpoint or a later one. The step
+    is read first: a checkpoint landing in between (the config first, the checkpoint last) can
+    only raise the count, never pair a newer step with an older one."""
     from ermrl.training.checkpoint import saved_step
 
-    return {name: int(saved_step(out / name)) for name in arrived(out, 0)}
+    steps = {name: int(saved_step(out / name)) for name in arrived(out, 0)}
+    return {name: (step, len(resumes(out / name))) for name, step in steps.items()}
 
 
 def resumes(run_dir: Path) -> list[int]:

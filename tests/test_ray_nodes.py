@@ -51,10 +51,13 @@ def test_runs_of_lost_nodes_resume_from_the_checkpoints_the_driver_holds(cluster
     assert len(held) == 2 and all(held), held  # each kill came after a checkpoint had arrived
     assert bench.compare(calm, lost) == (2, 2)
     for name in {n for steps in held for n in steps}:
-        # Resumed from the driver's checkpoint at each kill or a later one, never from 0 (the
-        # one after a kill may have been cut short by the next before it began).
-        at = [steps[name] for steps in held if name in steps]
+        # After each kill that found its checkpoint on the driver, the run's next resume is from
+        # that checkpoint or a later one, never from 0. (A checkpoint still in the driver's inbox
+        # at a kill lands before the retry: a run may resume once where no kill found it.)
         got = bench.resumes(lost / name)
-        assert got and min(got) >= at[0] > 0 and max(got) >= at[-1], (name, got, held, log)
+        assert got and min(got) > 0, (name, got, held, log)
+        for step, before in (steps[name] for steps in held if name in steps):
+            assert len(got) > before and got[before] >= step, (name, got, held, log)
         assert sorted(p.name for p in (lost / name).iterdir()) == [
             "DONE", "config.json", "eval.csv", "policy.safetensors", "train.csv"]
+
