@@ -98,6 +98,8 @@ def test_unfinished_and_missing_runs_are_shown(runs_dir, tmp_path):
     assert "7.0 (1/2)" in md and "TD3+ERM > TD3" in md
     html = (out / "report.html").read_text()
     assert "unfinished" in html and "missing" in html
+    # Table 1's bold is the highest mean, which its caption must not let pass for a verdict
+    assert "the highest mean per column in bold (a mean, not a verdict: see Verdicts)" in md
 
 
 def test_paper_table_is_shown_beside_ours(runs_dir, tmp_path):

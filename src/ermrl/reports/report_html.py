@@ -55,7 +55,8 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
         t = report.table1(runs, sc, metric)
         _csv(t, out / f"table1_{metric}.csv", index=False)
         md = report.wide(t, ("**", "**"))
-        caption = f"Table 1 ({what}): mean ± std over seeds; best per column in bold"
+        caption = (f"Table 1 ({what}): mean ± std over seeds; the highest mean per column in "
+                   "bold (a mean, not a verdict: see Verdicts)")
         _write(out / f"table1_{metric}.md", report.markdown(md) + "\n")
         _write(out / f"table1_{metric}.tex", report.latex(report.wide(t, (r"\textbf{", "}")),
                                                           caption))
