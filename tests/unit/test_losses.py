@@ -116,8 +116,8 @@ def test_critic_values_are_the_vmapped_critics_and_their_gradients(n):
     def loss(f):
         return lambda p, a: jnp.mean((f(p, obs, a) - 1.0) ** 2)
 
-    g_values = jax.grad(loss(critic.values), argnums=(0, 1))(p, act)
-    g_apply = jax.grad(loss(critic.apply), argnums=(0, 1))(p, act)
+    g_values = jax.jit(jax.grad(loss(critic.values), argnums=(0, 1)))(p, act)
+    g_apply = jax.jit(jax.grad(loss(critic.apply), argnums=(0, 1)))(p, act)
     assert jax.tree.structure(g_values) == jax.tree.structure(g_apply)
     for x, y in zip(jax.tree.leaves(g_values), jax.tree.leaves(g_apply)):
         assert x.shape == y.shape
@@ -200,9 +200,15 @@ def test_train_step_is_update_then_behaviour_and_consumes_its_state(make):
 
 
 @pytest.mark.parametrize("make", [ddpg.make, td3.make, sac.make], ids=["ddpg", "td3", "sac"])
-def test_init_state_holds_no_buffer_twice(make):
+def test_init_holds_no_buffer_twice_and_compiles_to_the_same_bits(make):
     """Targets start equal to their networks but as copies: donating a state that held one
-    buffer twice would fail."""
-    leaves = jax.tree.leaves(make(CFG, OBS, ACT).init(jax.random.PRNGKey(0)))
-    pointers = [x.unsafe_buffer_pointer() for x in leaves if x.size > 1]
-    assert len(set(pointers)) == len(pointers)
+    buffer twice would fail. The engine compiles init (flax's eager init costs ~2 s a run): the
+    same bits as eager, so a run's networks do not depend on it."""
+    agent = make(CFG, OBS, ACT)
+    eager, compiled = agent.init(jax.random.PRNGKey(5)), jax.jit(agent.init)(jax.random.PRNGKey(5))
+    assert jax.tree.structure(eager) == jax.tree.structure(compiled)
+    for x, y in zip(jax.tree.leaves(eager), jax.tree.leaves(compiled)):
+        assert x.dtype == y.dtype and np.asarray(x).tobytes() == np.asarray(y).tobytes()
+    for state in (eager, compiled):
+        pointers = [x.unsafe_buffer_pointer() for x in jax.tree.leaves(state) if x.size > 1]
+        assert len(set(pointers)) == len(pointers)
