@@ -69,28 +69,41 @@ def test_a_sweep_worker_gets_the_cache(monkeypatch, tmp_path):
     assert "JAX_COMPILATION_CACHE_DIR" not in os.environ  # the sweep's own process is left alone
 
 
-def test_a_run_from_the_cache_trains_exactly_as_one_that_compiled(tmp_path):
+def test_a_cached_run_trains_as_one_that_compiled_and_a_damaged_entry_is_mended(tmp_path):
     """The first run fills a fresh cache; the second finds every program in it (it adds no entry)
-    and writes the same eval.csv and train.csv, byte for byte but for the speed column."""
+    and writes the same eval.csv and train.csv, byte for byte but for the speed column. Then an
+    entry is cut short as a kill mid-write leaves it: the next run removes it, compiles that
+    program and writes it again, and the one after reads every entry without a warning."""
     cache = tmp_path / "cache"
     env = {k: v for k, v in os.environ.items() if k not in JAX_CACHE_VARS}
     env["ERMRL_COMPILE_CACHE"] = str(cache)
+    folder = cache / machine_tag()
 
     def train(name):
         exe = Path(sys.executable).with_name("ermrl")
         p = subprocess.run([str(exe), *TINY_TRAIN, "--out", str(tmp_path / name)],
                            capture_output=True, text=True, env=env, timeout=600)
         assert p.returncode == 0, p.stderr
-        return {f.name for f in (cache / machine_tag()).iterdir()} - {jitcache.INDEX}
+        assert "Error reading persistent compilation cache" not in p.stderr
+        return {f.name for f in folder.iterdir()} - {jitcache.INDEX}, p.stderr
 
-    first = train("cold")
+    first, log = train("cold")
+    assert "compile cache" not in log
     programs = {f.rsplit("-", 2)[0] for f in first if f.endswith("-cache")}
     assert {"jit_train_step", "jit_act", "jit_behaviour"} <= programs
-    assert train("warm") == first
+    assert train("warm")[0] == first
     assert (tmp_path / "cold/eval.csv").read_bytes() == (tmp_path / "warm/eval.csv").read_bytes()
     cold, warm = (load_file(tmp_path / d / "policy.safetensors") for d in ("cold", "warm"))
     assert cold.keys() == warm.keys() and all(np.array_equal(cold[k], warm[k]) for k in cold)
     assert without_speed(tmp_path / "cold/train.csv") == without_speed(tmp_path / "warm/train.csv")
+
+    (entry,) = folder.glob("jit_train_step-*-cache")
+    data = entry.read_bytes()
+    entry.write_bytes(data[:len(data) // 2])
+    assert f"removed 1 unreadable entry from {folder}" in train("mended")[1]
+    assert zlib.decompress(entry.read_bytes())  # written anew, whole
+    assert "compile cache" not in train("after")[1]
+    assert (tmp_path / "cold/eval.csv").read_bytes() == (tmp_path / "after/eval.csv").read_bytes()
 
 
 def test_tilde_and_relative_folders_become_absolute(tmp_path, monkeypatch):
@@ -142,33 +155,6 @@ def test_a_users_own_cache_folder_is_left_alone(tmp_path, capsys):
     env = {"JAX_COMPILATION_CACHE_DIR": str(tmp_path)}
     assert compile_cache_defaults(env) == tmp_path
     assert snapshot(tmp_path) == before and capsys.readouterr().err == ""
-
-
-def test_a_damaged_entry_is_mended_and_read_by_the_next_run(tmp_path):
-    """One run fills a fresh cache; an entry is cut short as a kill mid-write leaves it; the
-    next run removes it, compiles that program and writes it again; the third reads every
-    entry without a warning."""
-    cache = tmp_path / "cache"
-    env = {k: v for k, v in os.environ.items() if k not in JAX_CACHE_VARS}
-    env["ERMRL_COMPILE_CACHE"] = str(cache)
-    folder = cache / machine_tag()
-
-    def train(name):
-        exe = Path(sys.executable).with_name("ermrl")
-        p = subprocess.run([str(exe), *TINY_TRAIN, "--out", str(tmp_path / name)],
-                           capture_output=True, text=True, env=env, timeout=600)
-        assert p.returncode == 0, p.stderr
-        assert "Error reading persistent compilation cache" not in p.stderr
-        return p.stderr
-
-    assert "compile cache" not in train("first")
-    (entry,) = folder.glob("jit_train_step-*-cache")
-    data = entry.read_bytes()
-    entry.write_bytes(data[:len(data) // 2])
-    assert f"removed 1 unreadable entry from {folder}" in train("second")
-    assert zlib.decompress(entry.read_bytes())  # written anew, whole
-    assert "compile cache" not in train("third")
-    assert (tmp_path / "first/eval.csv").read_bytes() == (tmp_path / "third/eval.csv").read_bytes()
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="reads /proc/cpuinfo")

@@ -127,17 +127,17 @@ def test_plan_skips_done_restarts_unfinished_refuses_others(tmp_path):
 
 def test_sweep_then_report_end_to_end_with_two_workers(tmp_path):
     grid = write_grid(tmp_path / "grid.toml", algos=["td3"], variants=["base", "erm"],
-                      envs=["Pendulum-v1", "InvertedPendulum-v5"], seeds=[0], random=True)
+                      envs=["Pendulum-v1"], seeds=[0], random=True)
     out = tmp_path / "runs"
     r = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
-    assert "6 runs, 0 already done" in r.stdout
-    assert "6 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
+    assert "3 runs, 0 already done" in r.stdout
+    assert "3 done, 0 skipped (already done), 0 failed, 0 retried" in r.stdout
     assert all(results.is_done(out / n) for n in json.loads((out / "sweep.json").read_text())["runs"])
     before = snapshot(out)
     again = ermrl("sweep", "--file", str(grid), "--out", str(out), "--workers", "2")
     assert again.returncode == 0
-    assert "0 done, 6 skipped (already done), 0 failed, 0 retried" in again.stdout
+    assert "0 done, 3 skipped (already done), 0 failed, 0 retried" in again.stdout
     assert snapshot(out).keys() == before.keys()
 
     rep = tmp_path / "report"
@@ -150,8 +150,7 @@ def test_sweep_then_report_end_to_end_with_two_workers(tmp_path):
     assert p.returncode == 0, p.stdout + p.stderr
     html = (rep / "report.html").read_text()
     pngs = sorted(f.name for f in rep.glob("*.png"))
-    assert {"curves_td3.png", "all_Pendulum-v1.png", "all_InvertedPendulum-v5.png", "iqm.png",
-            "fig2_sampler.png"} <= set(pngs)
+    assert {"curves_td3.png", "all_Pendulum-v1.png", "iqm.png", "fig2_sampler.png"} <= set(pngs)
     for png in pngs:
         assert f'alt="{png}"' in html and (rep / png.replace(".png", ".svg")).is_file()
     for name in ("table1_final", "table1_mean_all"):

@@ -46,9 +46,7 @@ class Engine:
         self.explorer: Explorer = explorer if explorer is not None else make_explorer(
             ExploreSettings.of(cfg), obs_dim, self.agent.stochastic)
         self.rng = np.random.default_rng(cfg.seed)
-        # Compiled: flax's eager init dispatches ~75 ops one by one (~2 s a run); the same
-        # bits either way (benchmarks/same_results.py, and every algo's init compared).
-        self.state = jax.jit(self.agent.init)(jax.random.PRNGKey(cfg.seed))
+        self.state = jax.jit(self.agent.init)(jax.random.PRNGKey(cfg.seed))  # eager: ~2 s a run
         self.obs, _ = env.reset(seed=cfg.seed)
         eval_env.reset(seed=cfg.seed + 100)
         self.env_rng: dict | None = None  # the train env's RNG just before its latest reset
