@@ -52,10 +52,11 @@ def test_runs_of_lost_nodes_resume_from_the_checkpoints_the_driver_holds(cluster
     assert bench.compare(calm, lost) == (2, 2)
     for name in {n for steps in held for n in steps}:
         # After each kill that found its checkpoint on the driver, the run's next resume is from
-        # that checkpoint or a later one, never from 0. (A checkpoint still in the driver's inbox
-        # at a kill lands before the retry: a run may resume once where no kill found it.)
+        # that checkpoint or a later one; a start from step 0 records no resume, so it fails
+        # `len(got) > before`. (A checkpoint still on its way to the driver at a kill lands
+        # before the retry: a run may resume once where no kill found it.)
         got = bench.resumes(lost / name)
-        assert got and min(got) > 0, (name, got, held, log)
+        assert got == sorted(got), (name, got, held, log)  # the driver's checkpoints only advance
         for step, before in (steps[name] for steps in held if name in steps):
             assert len(got) > before and got[before] >= step, (name, got, held, log)
         assert sorted(p.name for p in (lost / name).iterdir()) == [
