@@ -194,8 +194,10 @@ def checkpoint_steps(out: Path) -> dict[str, tuple[int, int]]:
     only raise the count, never pair a newer step with an older one."""
     from ermrl.training.checkpoint import saved_step
 
-    steps = {name: int(saved_step(out / name)) for name in arrived(out, 0)}
-    return {name: (step, len(resumes(out / name))) for name, step in steps.items()}
+    # A run whose folder the driver is finishing just now ("?": its checkpoint already gone)
+    # is done, not held.
+    steps = {name: step for name in arrived(out, 0) if (step := saved_step(out / name)) != "?"}
+    return {name: (int(step), len(resumes(out / name))) for name, step in steps.items()}
 
 
 def resumes(run_dir: Path) -> list[int]:
