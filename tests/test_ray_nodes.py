@@ -61,4 +61,3 @@ def test_runs_of_lost_nodes_resume_from_the_checkpoints_the_driver_holds(cluster
             assert len(got) > before and got[before] >= step, (name, got, held, log)
         assert sorted(p.name for p in (lost / name).iterdir()) == [
             "DONE", "config.json", "eval.csv", "policy.safetensors", "train.csv"]
-
