@@ -8,9 +8,10 @@ episodes on a separate env seeded seed + 100.
 
     python benchmarks/parity_sb3.py --algo td3 --env Hopper-v5 --steps 50000 --seeds 0 1 2
 
-Needs the bench extra (pip install -e '.[bench]', which pins torch==2.13.0, the CPU build).
-Prints both curves side by side and the verdict: ermrl's mean final return must not be lower than
-SB3's by more than the seed-to-seed spread (the larger of the two standard deviations).
+Needs the bench extra (pip install -c constraints.txt -e '.[bench]': constraints.txt pins torch's
+CPU build). Prints both curves side by side and a sanity check, not a statistical test: PASS when
+ermrl's mean final return is not lower than SB3's by more than the seed-to-seed spread (the larger
+of the two standard deviations).
 """
 
 from __future__ import annotations
