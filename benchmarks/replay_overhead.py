@@ -1,7 +1,7 @@
 """Cost of each replay scheme: training steps/s against uniform replay, side by side.
 
 For each algorithm, one run of the training loop per replay on HalfCheetah-v5 with the paper's
-hyperparameters and a 1M-transition buffer (so PER's trees have their full 20 levels), one
+hyperparameters and a 1M-transition buffer (so PER's 32-ary trees have their full 4 levels), one
 thread, in one process: after a warm-up that fills the buffers (ERM: its dilemma memory filled to
 25,000 rows from its own buffer), blocks of env steps with their updates alternate between the
 runs so that machine noise hits all alike. `erm` is the paper's method (AN2N + key/non-key

@@ -104,6 +104,41 @@ def test_no_import_circle():
             visit(m)
 
 
+def third_party(path: Path) -> set[str]:
+    """The top-level names of the non-ermrl packages `path` imports, lazy imports included."""
+    out: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out |= {a.name.split(".")[0] for a in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module.split(".")[0])
+    return out - {"ermrl"}
+
+
+FRAMEWORKS = {"jax", "jaxlib", "flax", "optax", "torch", "tensorflow", "stable_baselines3", "sbx"}
+
+
+def frameworks_reached(package: str, known: dict[str, Path]) -> dict[str, set[str]]:
+    """Each module `package`'s modules reach through ermrl imports that imports a framework."""
+    todo = [m for m in known if m == package or m.startswith(package + ".")]
+    seen: set[str] = set()
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += [t for t in imports(known[m], known) if t in known]
+    return {m: hits for m in sorted(seen) if (hits := third_party(known[m]) & FRAMEWORKS)}
+
+
+def test_replay_reaches_no_learning_framework():
+    """Replay is numpy: neither its modules nor any ermrl module they import, at any depth,
+    imports JAX, flax, optax, torch or an SB3 package (lazily or not)."""
+    assert frameworks_reached("ermrl.replay", modules()) == {}
+    # the check follows imports: the engine reaches flax only through the algorithms
+    reached = frameworks_reached("ermrl.training.engine", modules())
+    assert "flax" not in reached["ermrl.training.engine"] and "flax" in reached["ermrl.algos.td3"]
+
+
 def test_sizes():
     too_long = []
     for mod, path in modules().items():
