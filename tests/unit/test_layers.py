@@ -32,17 +32,25 @@ def modules() -> dict[str, Path]:
     return {module_name(p): p for p in sorted((SRC / "ermrl").rglob("*.py"))}
 
 
+def absolute_imports(path: Path) -> list[tuple[str, list[str]]]:
+    """Each absolute import in `path`, lazy ones included: `import a.b` is ("a.b", []), `from a
+    import b, c` is ("a", ["b", "c"])."""
+    out = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            out += [(a.name, []) for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.append((node.module, [a.name for a in node.names]))
+    return out
+
+
 def imports(path: Path, known: dict[str, Path]) -> set[str]:
     """The ermrl modules `path` imports: `from ermrl.x import y` is ermrl.x.y when y is a module."""
     out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            out |= {a.name for a in node.names if a.name.split(".")[0] == "ermrl"}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0 \
-                and node.module.split(".")[0] == "ermrl":
-            for a in node.names:
-                sub = f"{node.module}.{a.name}"
-                out.add(sub if sub in known else node.module)
+    for module, names in absolute_imports(path):
+        if module.split(".")[0] == "ermrl":
+            subs = {f"{module}.{n}" for n in names}
+            out |= {sub if sub in known else module for sub in subs} or {module}
     return out
 
 
@@ -106,13 +114,7 @@ def test_no_import_circle():
 
 def third_party(path: Path) -> set[str]:
     """The top-level names of the non-ermrl packages `path` imports, lazy imports included."""
-    out: set[str] = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            out |= {a.name.split(".")[0] for a in node.names}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module.split(".")[0])
-    return out - {"ermrl"}
+    return {module.split(".")[0] for module, _ in absolute_imports(path)} - {"ermrl"}
 
 
 FRAMEWORKS = {"jax", "jaxlib", "flax", "optax", "torch", "tensorflow", "stable_baselines3", "sbx"}
