@@ -38,6 +38,13 @@ SECTIONS: dict[str, tuple[str, str, str, list[str], list[str]]] = {
                       "(seeds 0, 5, 10, 15, 20), finished 2026-12-20 14:26 UTC",
                       "paper-td3-halfcheetah-1m", ["--seeds", *map(str, range(0, 21, 5))],
                       ["--only", "Verdicts"]),
+    "td3-1m-stage2": ("docs/replication.md", "### TD3 on HalfCheetah-v5 at 1M steps: stage 2, "
+                      "the design's last look (seeds 0-45, ten a side), finished 2026-12-20 "
+                      "23:44 UTC", "paper-td3-halfcheetah-1m", [], ["--only", "Verdicts"]),
+    "td3-1m-stage2-descriptive": ("docs/replication.md", "#### Stage 2's other tables and "
+                                  "figures (descriptive: no test beyond the verdict above)",
+                                  "paper-td3-halfcheetah-1m", [],
+                                  ["--only", "Final", "--only", "Ours", "--only", "Key"]),
 }
 
 
