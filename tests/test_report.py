@@ -239,6 +239,26 @@ def test_the_status_says_how_many_code_versions_made_the_runs(runs_dir, tmp_path
     assert "More than one code version made these runs." in md
 
 
+def test_the_status_says_how_many_kinds_of_cpu_made_the_runs(runs_dir, tmp_path):
+    out = tmp_path / "rep"
+    make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
+    assert "CPU: 1 kind made these runs" in (out / "report.md").read_text()
+    one = runs_dir / "td3-erm-Hopper-v5-s0"
+    results.record_resume(one, 100)
+    info = json.loads((one / "config.json").read_text())
+    info["resumes"][0]["cpu_features"] = "f" * 16  # resumed on another kind of CPU
+    (one / "config.json").write_text(json.dumps(info))
+    old = runs_dir / "td3-base-Hopper-v5-s0"
+    info = json.loads((old / "config.json").read_text())
+    del info["provenance"]["cpu_features"]  # made before the kind was recorded
+    (old / "config.json").write_text(json.dumps(info))
+    make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
+    md = (out / "report.md").read_text()
+    assert "CPU: 2 kinds made these runs" in md and "features ffffffffffffffff: 1 runs" in md
+    assert "1 runs from before config.json recorded it: kind unknown" in md
+    assert "More than one kind of CPU made these runs" in md
+
+
 def test_seeds_keeps_those_seeds_only(runs_dir, tmp_path):
     out = tmp_path / "rep"
     make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200, seeds=(1, 2)))

@@ -1,9 +1,14 @@
-"""Provenance: which code made a run (config.json), so that a results folder can say how many code
-versions made its runs."""
+"""Provenance: which code and which kind of CPU made a run (config.json), so that a results folder
+can say how many code versions and CPU kinds made its runs. XLA compiles for the CPU's features,
+and a cloud VM's model name ('AMD EPYC') is the same for several generations, so the kind is the
+vendor, family, model, stepping and flags."""
 
 import json
 import shutil
 import subprocess
+import sys
+
+import pytest
 
 from ermrl.core import provenance, results
 
@@ -41,3 +46,43 @@ def test_config_json_names_the_code_and_the_cpu(tmp_path):
     info = json.loads((tmp_path / results.CONFIG).read_text())
     assert info["resumes"][0]["step"] == 1234
     assert info["resumes"][0]["source_sha256"] == prov["source_sha256"]
+
+
+ZEN4 = """processor\t: 0
+vendor_id\t: AuthenticAMD
+cpu family\t: 25
+model\t\t: 17
+model name\t: AMD EPYC
+stepping\t: 1
+flags\t\t: fpu sse2 avx2 fma avx512f
+
+processor\t: 1
+vendor_id\t: AuthenticAMD
+"""
+
+
+def test_the_kind_is_the_id_and_the_set_of_flags():
+    kind = provenance.parse_cpuinfo(ZEN4)
+    assert kind["cpu_id"] == "AuthenticAMD family 25 model 17 stepping 1"
+    assert len(kind["cpu_features"]) == 16
+    reordered = ZEN4.replace("fpu sse2 avx2 fma avx512f", "avx512f fma fpu avx2 sse2")
+    assert provenance.parse_cpuinfo(reordered) == kind  # the order of the flags is no kind
+    no_avx512 = ZEN4.replace(" avx512f", "")  # the same name, another generation
+    older = ZEN4.replace("model\t\t: 17", "model\t\t: 1")
+    kinds = {provenance.parse_cpuinfo(t)["cpu_features"] for t in (ZEN4, no_avx512, older)}
+    assert len(kinds) == 3
+    assert provenance.parse_cpuinfo("processor\t: 0\nvendor_id\t: X\n") == {}  # no flags: unknown
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/cpuinfo")
+def test_config_json_names_the_cpu_kind_at_the_start_and_at_each_resume(tmp_path):
+    results.write_config(tmp_path, {"algo": "td3"}, "n", "base", 3, 1)
+    results.record_resume(tmp_path, 100)
+    info = results.read_config(tmp_path)
+    here = provenance.cpu_kind()
+    assert here and len(here["cpu_features"]) == 16
+    for made in (info["provenance"], info["resumes"][0]):
+        assert {k: made[k] for k in here} == here
+        assert made["source_sha256"] == provenance.source_sha256()
+    assert provenance.cpu_features(info) == here["cpu_features"]
+    assert info["resumes"][0]["step"] == 100

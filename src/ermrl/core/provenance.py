@@ -2,9 +2,11 @@
 
 `source_sha256` hashes the installed package's own files (every .py and the presets), so it needs
 no git and tells two code versions apart wherever the package came from. In a checkout, the git
-commit and whether the tree differed from it are added. The CPU model is recorded because XLA's
+commit and whether the tree differed from it are added. The CPU is recorded because XLA's
 floating-point paths differ between processors: the same code on another CPU gives other bits.
-Stdlib only.
+Its model name is not enough for that (a cloud VM shows 'AMD EPYC' for several generations), so
+the vendor, family, model, stepping and a hash of the feature flags are kept too, which is what
+XLA chooses its kernels by. Stdlib only.
 """
 
 from __future__ import annotations
@@ -66,12 +68,47 @@ def cpu_model() -> str:
     return platform.processor() or platform.machine() or "unknown"
 
 
+@functools.cache
+def cpu_kind() -> dict[str, str]:
+    """{'cpu_id': 'AuthenticAMD family 25 model 17 stepping 1', 'cpu_features': 16 hex of the
+    SHA-256 of the id and the sorted flags}, from the first processor of /proc/cpuinfo; {} where
+    there is none (not Linux)."""
+    try:
+        return parse_cpuinfo(Path("/proc/cpuinfo").read_text())
+    except OSError:
+        return {}
+
+
+def parse_cpuinfo(text: str) -> dict[str, str]:
+    """cpu_kind's reading of a /proc/cpuinfo text (its first processor)."""
+    first = text.strip().split("\n\n")[0]
+    fields = {k.strip(): v.strip() for k, _, v in (line.partition(":") for line in
+                                                    first.splitlines())}
+    names = {"cpu family": "family", "model": "model", "stepping": "stepping"}
+    ident = " ".join([fields.get("vendor_id", "?"), *(f"{short} {fields[k]}" for k, short in
+                                                       names.items() if k in fields)])
+    flags = " ".join(sorted((fields.get("flags") or fields.get("Features") or "").split()))
+    if not flags:
+        return {}
+    digest = hashlib.sha256(f"{ident}\n{flags}".encode()).hexdigest()[:16]
+    return {"cpu_id": ident, "cpu_features": digest}
+
+
 def provenance() -> dict[str, Any]:
-    out: dict[str, Any] = {"source_sha256": source_sha256(), "cpu": cpu_model(),
+    out: dict[str, Any] = {"source_sha256": source_sha256(), "cpu": cpu_model(), **cpu_kind(),
                            "python": platform.python_version()}
     if (git := git_state()) is not None:
         out["git"] = git
     return out
+
+
+def cpu_features(info: dict[str, Any]) -> str | None:
+    """The kind of CPU a run's config.json (or one resume's record) names, or None for one written
+    before the features were recorded."""
+    prov = info.get("provenance")
+    if isinstance(prov, dict) and isinstance(prov.get("cpu_features"), str):
+        return prov["cpu_features"]
+    return None
 
 
 def code_id(info: dict[str, Any]) -> str | None:

@@ -115,9 +115,8 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
         save(fig, out, f"curves_{algo}")
         figs.append((f"curves_{algo}", f"{algo.upper()}, each variant: mean ± std over "
                                        "seeds of the deterministic evaluation return" + (
-                        "; diamonds: the paper's Table 1 (its mean ± an unnamed spread, its -v2 "
-                        "tasks, which return it averages unstated), at the end of its 1M steps"
-                        if marked else "")))
+                        "; diamonds: the paper's Table 1 (mean ± an unnamed spread, -v2 tasks, "
+                        "what it averages unstated), at the end of its 1M steps" if marked else "")))
     for env in envs:
         fig, ax = plt.subplots(figsize=(6, 4))
         for lab, g in done[done.env == env].groupby("label", sort=False):

@@ -19,7 +19,7 @@ import tyro
 from ermrl.core import results
 from ermrl.core.config import LEARNERS, RANDOM, VARIANTS
 from ermrl.core.errors import RunDirError
-from ermrl.core.provenance import code_id
+from ermrl.core.provenance import code_id, cpu_features
 
 ALGO_ORDER = (RANDOM, *LEARNERS)
 DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
@@ -91,11 +91,12 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         ev = _read_eval(d / results.EVAL)
         last = int(ev["step"].iloc[-1]) if len(ev) else 0
         status = DONE if results.is_done(d) else UNFINISHED
-        codes = [code_id(info), *(code_id({"provenance": r}) for r in info.get("resumes", []))]
+        made = [info, *({"provenance": r} for r in info.get("resumes", []))]  # start, resumes
         runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"],
                          seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
                          last_step=last, path=str(d), reason="", listed=name in manifest,
-                         code=",".join(dict.fromkeys(x or UNKNOWN for x in codes))))
+                         code=",".join(dict.fromkeys(code_id(m) or UNKNOWN for m in made)),
+                         cpu=",".join(dict.fromkeys(cpu_features(m) or UNKNOWN for m in made))))
         if len(ev):
             evals.append(ev[["step", "mean_return"]].assign(name=name))
     seen = {r["name"] for r in runs}

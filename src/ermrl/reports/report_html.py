@@ -20,6 +20,7 @@ from ermrl.core.config import RANDOM
 from ermrl.core.errors import ConfigError, RunDirError
 from ermrl.reports import plots, report, verdicts
 from ermrl.reports import stats as stats_
+from ermrl.reports.made_by import code_versions, cpu_kinds
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.analysis import Analysis
 
@@ -186,34 +187,13 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
     return [dict(title=title, md="\n".join(md), html="".join(body))]
 
 
-def code_versions(runs: pd.DataFrame) -> str:
-    """How many code versions made the runs (config.json's provenance, resumes included)."""
-    made = runs[runs.status.isin([report.DONE, report.UNFINISHED])]
-    codes: dict[str, int] = {}
-    for c in made.get("code", pd.Series(dtype=str)).dropna():
-        for x in str(c).split(","):
-            codes[x] = codes.get(x, 0) + 1
-    known = {k: n for k, n in codes.items() if k != report.UNKNOWN}
-    unknown = codes.get(report.UNKNOWN, 0)
-    if not known:
-        return (f"Code: unknown for all {unknown} runs (made before config.json recorded the code "
-                "that made a run)." if unknown else "")
-    text = (f"Code: {len(known)} version{'s' if len(known) != 1 else ''} made these runs ("
-            + ", ".join(f"source {k[:12]}: {n} runs" for k, n in sorted(known.items())) + ")")
-    if unknown:
-        text += f"; {unknown} runs from before config.json recorded it: code unknown"
-    if len(known) + bool(unknown) > 1:
-        text += ". More than one code version made these runs"
-    return text + "."
-
-
 def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> dict[str, Any]:
     _csv(runs.drop(columns=["order"]), out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
                                  (report.DONE, report.UNFINISHED, report.MISSING, report.DAMAGED))
-    code = code_versions(runs)
+    code = f"{code_versions(runs)} {cpu_kinds(runs)}".strip()
     if seeds:  # a subset must say so where the tables start, or it reads as the whole folder
         code = (f"Seeds {', '.join(map(str, sorted(seeds)))} only (--seeds): the folder's runs "
                 f"of other seeds are left out of every table and test. {code}").strip()
