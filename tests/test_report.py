@@ -35,6 +35,13 @@ def fake_run(root, algo, variant, env, seed, returns, done=True, total=300):
     return cfg.name
 
 
+def edit_config(run, change):
+    """Rewrite a run's config.json through `change(info)`, as another code or machine had made it."""
+    info = json.loads((run / "config.json").read_text())
+    change(info)
+    (run / "config.json").write_text(json.dumps(info))
+
+
 @pytest.fixture
 def runs_dir(tmp_path):
     root = tmp_path / "runs"
@@ -224,14 +231,10 @@ def test_the_status_says_how_many_code_versions_made_the_runs(runs_dir, tmp_path
     out = tmp_path / "rep"
     make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
     assert "Code: 1 version made these runs" in (out / "report.md").read_text()
-    one = next(runs_dir.glob("td3-erm-Hopper-v5-s0"))
-    info = json.loads((one / "config.json").read_text())
-    info["provenance"]["source_sha256"] = "f" * 64  # made by other code
-    (one / "config.json").write_text(json.dumps(info))
-    old = next(runs_dir.glob("td3-base-Hopper-v5-s0"))
-    info = json.loads((old / "config.json").read_text())
-    del info["provenance"]  # made before provenance was recorded
-    (old / "config.json").write_text(json.dumps(info))
+    # made by other code; made before provenance was recorded
+    edit_config(runs_dir / "td3-erm-Hopper-v5-s0",
+                lambda info: info["provenance"].update(source_sha256="f" * 64))
+    edit_config(runs_dir / "td3-base-Hopper-v5-s0", lambda info: info.pop("provenance"))
     make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
     md = (out / "report.md").read_text()
     assert "Code: 2 versions made these runs" in md and "ffffffffffff: 1 runs" in md
@@ -243,15 +246,12 @@ def test_the_status_says_how_many_kinds_of_cpu_made_the_runs(runs_dir, tmp_path)
     out = tmp_path / "rep"
     make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
     assert "CPU: 1 kind made these runs" in (out / "report.md").read_text()
-    one = runs_dir / "td3-erm-Hopper-v5-s0"
-    results.record_resume(one, 100)
-    info = json.loads((one / "config.json").read_text())
-    info["resumes"][0]["cpu_features"] = "f" * 16  # resumed on another kind of CPU
-    (one / "config.json").write_text(json.dumps(info))
-    old = runs_dir / "td3-base-Hopper-v5-s0"
-    info = json.loads((old / "config.json").read_text())
-    del info["provenance"]["cpu_features"]  # made before the kind was recorded
-    (old / "config.json").write_text(json.dumps(info))
+    # resumed on another kind of CPU; made before the kind was recorded
+    results.record_resume(runs_dir / "td3-erm-Hopper-v5-s0", 100)
+    edit_config(runs_dir / "td3-erm-Hopper-v5-s0",
+                lambda info: info["resumes"][0].update(cpu_features="f" * 16))
+    edit_config(runs_dir / "td3-base-Hopper-v5-s0",
+                lambda info: info["provenance"].pop("cpu_features"))
     make_report(ReportArgs(runs_dir=runs_dir, out=out, reps=200))
     md = (out / "report.md").read_text()
     assert "CPU: 2 kinds made these runs" in md and "features ffffffffffffffff: 1 runs" in md

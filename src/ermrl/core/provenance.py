@@ -84,9 +84,9 @@ def parse_cpuinfo(text: str) -> dict[str, str]:
     first = text.strip().split("\n\n")[0]
     fields = {k.strip(): v.strip() for k, _, v in (line.partition(":") for line in
                                                     first.splitlines())}
-    names = {"cpu family": "family", "model": "model", "stepping": "stepping"}
-    ident = " ".join([fields.get("vendor_id", "?"), *(f"{short} {fields[k]}" for k, short in
-                                                       names.items() if k in fields)])
+    ident = " ".join([fields.get("vendor_id", "?"), *(f"{k.removeprefix('cpu ')} {fields[k]}"
+                                                       for k in ("cpu family", "model", "stepping")
+                                                       if k in fields)])
     flags = " ".join(sorted((fields.get("flags") or fields.get("Features") or "").split()))
     if not flags:
         return {}
@@ -102,19 +102,18 @@ def provenance() -> dict[str, Any]:
     return out
 
 
+def _recorded(info: dict[str, Any], key: str) -> str | None:
+    prov = info.get("provenance")
+    return prov[key] if isinstance(prov, dict) and isinstance(prov.get(key), str) else None
+
+
 def cpu_features(info: dict[str, Any]) -> str | None:
     """The kind of CPU a run's config.json (or one resume's record) names, or None for one written
     before the features were recorded."""
-    prov = info.get("provenance")
-    if isinstance(prov, dict) and isinstance(prov.get("cpu_features"), str):
-        return prov["cpu_features"]
-    return None
+    return _recorded(info, "cpu_features")
 
 
 def code_id(info: dict[str, Any]) -> str | None:
     """The code version a run's config.json names (its source hash), or None for a run written
     before provenance was recorded."""
-    prov = info.get("provenance")
-    if isinstance(prov, dict) and isinstance(prov.get("source_sha256"), str):
-        return prov["source_sha256"]
-    return None
+    return _recorded(info, "source_sha256")
