@@ -1,9 +1,11 @@
 """End-to-end: `ermrl train` and `ermrl evaluate` as a user runs them, and every bad input."""
 
 import csv
+import dataclasses
 import re
 import subprocess
 import sys
+import typing
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +130,32 @@ def test_unknown_command_and_help(capsys):
         main(["train", "--help"])
     assert e.value.code == 0
     assert "--warmup-steps" in capsys.readouterr().out
+
+
+def test_help_shows_each_option_as_one_paragraph():
+    """tyro keeps a docstring's line break before any line that does not start with a letter, and
+    (without ermrl's fix in cli.parse) before every indented continuation line: then --help
+    breaks sentences where the source wrapped them."""
+    import tyro._docstrings
+
+    from ermrl import cli
+    from ermrl.core.config import RunConfig
+    from ermrl.reports.report import ReportArgs
+    from ermrl.studies.sweep import SweepArgs
+
+    cli._help_joins_wrapped_lines()
+    todo, seen = [RunConfig, SweepArgs, ReportArgs, cli.ResumeArgs, cli.EvaluateArgs], 0
+    while todo:
+        cls = todo.pop()
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if dataclasses.is_dataclass(hints[f.name]):
+                todo.append(hints[f.name])
+                continue
+            text = tyro._docstrings.get_field_docstring(cls, f.name, ())
+            assert text and "\n" not in text, (cls.__name__, f.name, text)
+            seen += 1
+    assert seen > 80
 
 
 def test_real_process_prints_no_traceback(tmp_path):

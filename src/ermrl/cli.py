@@ -10,6 +10,7 @@ import contextlib
 import dataclasses
 import io
 import sys
+import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Literal, TypeVar
@@ -63,7 +64,26 @@ def _tyro_message(text: str) -> str:
     return " ".join(lines) or "invalid arguments"
 
 
+def _help_joins_wrapped_lines() -> None:
+    """A field docstring wrapped over several source lines reads as one paragraph in --help.
+
+    tyro 1.0 joins a docstring's lines before it dedents them, and it keeps the break before any
+    line that does not start with a letter: every indented continuation line. So it is handed the
+    lines dedented. (tyro's private module: if it moves, --help only shows the breaks again.)"""
+    strings = getattr(getattr(tyro, "_strings", None), "remove_single_line_breaks", None)
+    if strings is None or getattr(strings, "dedents", False):
+        return
+
+    def dedented(text: str) -> str:
+        first, br, rest = text.partition("\n")
+        return strings(first + br + textwrap.dedent(rest))
+
+    dedented.dedents = True  # type: ignore[attr-defined]
+    tyro._strings.remove_single_line_breaks = dedented
+
+
 def parse(cls: Callable[..., T], args: Sequence[str], prog: str) -> T:
+    _help_joins_wrapped_lines()
     err = io.StringIO()
     try:
         with contextlib.redirect_stderr(err):

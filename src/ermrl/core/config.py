@@ -86,8 +86,8 @@ class RunConfig:
     """Replace a run already in --out."""
 
     replay: ReplayKind = "uniform"
-    """Replay scheme: uniform, linear (recency-weighted), erm (key/non-key buffers), per
-    (prioritized), lap / pal (loss-adjusted prioritization / its uniform twin), ere (recent
+    """Replay scheme: uniform, linear (recency-weighted), per (prioritized), erm (key/non-key
+    buffers), lap / pal (loss-adjusted prioritization / its uniform twin), ere (recent
     experience), cer (newest transition in every batch). docs/replay.md."""
     explore: ExploreKind = "gaussian"
     """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
@@ -112,7 +112,7 @@ class RunConfig:
     n_step: int = checked(1, POSITIVE)
     """n-step returns: each stored transition sums up to this many rewards, cut at an episode's
     end (terminal or time limit), and bootstraps with gamma^n' (every replay; docs/replay.md).
-    1: one-step transitions, as the paper."""
+    The paper's one-step transitions are n_step 1."""
     tau: float = checked(0.005, within(0, 1, "("))
     """Soft target update rate."""
     update_every: int = checked(1, POSITIVE)
@@ -134,8 +134,8 @@ class RunConfig:
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
     cpu: int | Literal["auto"] | None = None
-    """Hold the run's process to this core (Linux); 'auto': to a core no other ermrl run holds
-    (its affinity as it is if every core is taken), for runs started side by side by hand.
+    """Hold the run's process to this core (Linux); 'auto': to a core no other ermrl run holds,
+    or its affinity as it is if every core is taken, for runs started side by side by hand.
     Unset: free, so that a lone run's XLA pool computes on every core (docs/performance.md); a
     sweep holds each of its workers to a core of its own."""
     checkpoint_every: int = checked(50_000, Check(lambda v: v >= 0, "must be >= 0 (0 turns "

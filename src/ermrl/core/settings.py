@@ -102,9 +102,10 @@ class AN2NConfig:
     center: bool = False
     """Subtract a running observation mean before the cosine similarity."""
     gate: Literal["threshold", "quantile"] = "quantile"
-    """Key if sim is in the top target_fraction of recent states ('quantile', the default: with
-    SAC's variance reading it kept ahead of the threshold in the ablation) or if sim >= tau_sim
-    ('threshold', the paper's "highly similar" with the spec's number); docs/decisions.md."""
+    """Key if sim is in the top target_fraction of recent states ('quantile', the default, for
+    its calibration: it flags a like share of the steps on every task) or if sim >= tau_sim
+    with 'threshold', the paper's "highly similar" with the spec's number. On returns the two
+    are not distinguishable in the ablation; docs/decisions.md."""
     tau_sim: float = checked(0.95, within(-1, 1))
     """Cosine-similarity threshold of the threshold gate."""
     quantile_window: int = checked(10_000, at_least(100))

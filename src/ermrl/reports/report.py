@@ -49,8 +49,8 @@ class ReportArgs:
     default: RUNS_DIR/analysis.json, which the sweep wrote, else the defaults (labelled not
     declared in advance)."""
     videos: bool = False
-    """Film the best seed's final policy of every row on every env into the report (needs the
-    'video' extra for MP4; a filmstrip PNG without it)."""
+    """Film the best seed's final policy of every row on every env into the report (MP4 needs
+    the 'video' extra; a filmstrip PNG without it)."""
     video_seconds: float = 5.0
     """Length of each clip with --videos."""
     seeds: tuple[int, ...] = ()
