@@ -68,6 +68,7 @@ BAD = [
     (["--total-steps", "-5"], "--total-steps must be a positive integer"),
     (["--batch-size", "0"], "--batch-size must be a positive integer"),
     (["--total-steps", "ten"], "Error parsing --total-steps"),
+    (["--seed", "-1"], "--seed must be >= 0, got -1"),
     (["--algo", "ppo"], "invalid choice 'ppo'"),
     (["--bogus-flag", "1"], "Unrecognized options: --bogus-flag"),
     (["--replay", "erm"], "erm needs --explore an2n"),

@@ -77,6 +77,8 @@ def test_replay_baselines_are_variants_with_their_settings(tmp_path):
      "unknown variant(s) rainbow"),
     ({"algos": ["td3"], "envs": []}, "needs at least one env"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": ["a"]}, "seeds must be a list of integers"),
+    ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": [0, -3]},
+     "seeds must be integers >= 0, got [0, -3]"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"lr_actor": 1}},
      "unknown setting 'lr_actor'"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"seed": 1}}, "may not set seed"),
@@ -86,7 +88,7 @@ def test_replay_baselines_are_variants_with_their_settings(tmp_path):
     ({"algos": ["td3"], "envs": ["NoSuchEnv-v0"]}, "unknown env 'NoSuchEnv-v0'"),
 ])
 def test_bad_grids_are_refused_with_a_reason(tmp_path, raw, message):
-    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ConfigError, match=re.escape(message)):
         expand(parse_grid(raw), tmp_path)
 
 

@@ -78,7 +78,7 @@ class RunConfig:
     """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
     total_steps: int = checked(1_000_000, POSITIVE)
     """Environment steps T, warm-up included."""
-    seed: int = 0
+    seed: int = checked(0, AT_LEAST_0)
     """Seed of everything: networks, noise, sampling, the training env (the eval env uses seed+100)."""
     out: Path | None = None
     """Run folder; default runs/<algo>-<variant>-<env>-s<seed>."""

@@ -86,8 +86,8 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
     if bad := [a for a in grid.algos if a not in LEARNERS]:
         raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from "
                           f"{', '.join(LEARNERS)} (and random = true for the random row)")
-    if not all(isinstance(s, int) and not isinstance(s, bool) for s in grid.seeds):
-        raise ConfigError(f"{where}: seeds must be integers, got {list(grid.seeds)}")
+    if not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in grid.seeds):
+        raise ConfigError(f"{where}: seeds must be integers >= 0, got {list(grid.seeds)}")
     return grid
 
 
