@@ -69,6 +69,7 @@ BAD = [
     (["--batch-size", "0"], "--batch-size must be a positive integer"),
     (["--total-steps", "ten"], "Error parsing --total-steps"),
     (["--seed", "-1"], "--seed must be >= 0, got -1"),
+    (["--replay", "per", "--per.alpha", "2"], "--per.alpha must be in [0, 1], got 2.0"),
     (["--algo", "ppo"], "invalid choice 'ppo'"),
     (["--bogus-flag", "1"], "Unrecognized options: --bogus-flag"),
     (["--replay", "erm"], "erm needs --explore an2n"),

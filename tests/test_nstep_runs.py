@@ -48,3 +48,13 @@ def test_an_n_step_erm_run_resumes_digit_for_digit(tmp_path):
     cfg = tiny(tmp_path / "erm", algo="td3", env="Pendulum-v1", replay="erm", explore="an2n",
                total_steps=900, n_step=3, checkpoint_every=400, keep_checkpoint=True)
     resumes_alike(cfg, last_checkpoint="800")
+
+
+def test_learning_waits_for_the_first_n_step_transition_after_a_short_warmup(tmp_path):
+    """With n 5 and a warm-up of 2 steps the replay is empty until step 4, when the first window
+    of 5 rewards is full: updates start there, not before (they once drew from nothing)."""
+    cfg = tiny(tmp_path / "run", algo="td3", env="Pendulum-v1", total_steps=300, n_step=5,
+               warmup_steps=2)
+    replay = Recording(make_replay("uniform", 3, 1, ReplaySettings.of(cfg)))
+    assert results.is_done(loop.run(cfg, replay=replay))
+    assert len(replay.discounts) == cfg.total_steps - (cfg.n_step - 1)

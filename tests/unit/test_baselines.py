@@ -12,6 +12,7 @@ from scipy import stats
 from ermrl.algos import make_agent
 from ermrl.algos.common import critic_loss, huber, mse
 from ermrl.core.config import CERConfig, EREConfig, RunConfig
+from ermrl.core.errors import NonFiniteError
 from ermrl.core.types import Batch
 from ermrl.replay import (
     CombinedReplay,
@@ -92,6 +93,16 @@ def test_sampling_never_returns_unfilled_or_empty_leaves():
     tree.set(np.arange(10), np.r_[np.ones(9), 0.0])
     idx = np.concatenate([tree.sample(100, 10, rng) for _ in range(200)])
     assert idx.min() >= 0 and idx.max() < 9
+
+
+@pytest.mark.parametrize("leaf", [0.0, np.inf, np.nan])
+def test_sampling_refuses_a_tree_it_cannot_draw_from(leaf):
+    """All priorities 0 (or one infinite or NaN): the redraws of an unusable draw would never
+    end; the tree says why instead."""
+    tree = SumTree(64)
+    tree.set(np.arange(10), np.r_[np.zeros(9), leaf])
+    with pytest.raises(NonFiniteError, match="priorities sum to"):
+        tree.sample(100, 10, np.random.default_rng(0))
 
 
 def test_min_tree_tracks_the_smallest_leaf():

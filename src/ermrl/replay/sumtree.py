@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ermrl.core.errors import NonFiniteError
+
 ARITY = 32
 
 
@@ -79,6 +81,9 @@ class SumTree(SegmentTree):
         """Stratified: one draw in each of n equal slices of [0, total). A draw that float
         round-off sends to an empty or unfilled leaf is redrawn uniformly."""
         total = self.root
+        if not 0.0 < total < np.inf:  # the redraws below would never end
+            raise NonFiniteError(f"the replay's priorities sum to {total}: every one is 0, or one "
+                                 f"is infinite or NaN (a diverging TD error)")
         u = (np.arange(n) + rng.random(n)) * (total / n)
         idx = self.find(np.minimum(u, np.nextafter(total, 0.0)))
         bad = (idx >= filled) | (self.leaves(idx) <= 0.0)

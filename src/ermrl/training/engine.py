@@ -125,7 +125,10 @@ class Engine:
         """One environment step and the updates it is owed."""
         cfg = self.cfg
         self.env_step(t)
-        if t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0:
+        # An n-step replay holds nothing until n steps or an episode's end have passed: after a
+        # shorter warm-up, learning starts at the first step with a stored transition.
+        if (t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
+                and len(self.replay)):
             if cfg.updates_per_episode:
                 self.pending_updates += cfg.updates_per_step
             else:

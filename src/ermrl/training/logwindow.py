@@ -47,7 +47,10 @@ class LogWindow:
                                "steps_per_sec": steps / max(time.perf_counter() - self.t0, 1e-9)}
         if self.returns:
             row["episode_return"] = float(np.mean(self.returns))
-        row.update({k: float(np.nanmean(v)) for k, v in stacked.items()})
+        # NaN marks an update that skipped the metric (TD3's delayed actor, a fixed SAC alpha):
+        # a window of only such updates logs NaN, without numpy's empty-slice warning.
+        row.update({k: float(np.nanmean(v)) if not np.isnan(v).all() else float("nan")
+                    for k, v in stacked.items()})
         if updates:
             row["updates"] = len(self.update_steps)
         row.update(explorer.train_row(steps))
