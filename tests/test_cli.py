@@ -68,7 +68,8 @@ BAD = [
     (["--total-steps", "-5"], "--total-steps must be a positive integer"),
     (["--batch-size", "0"], "--batch-size must be a positive integer"),
     (["--total-steps", "ten"], "Error parsing --total-steps"),
-    (["--seed", "-1"], "--seed must be >= 0, got -1"),
+    (["--seed", "-1"], "--seed must be in [0, 2**63 - 1], got -1"),
+    (["--seed", str(2**63)], f"--seed must be in [0, 2**63 - 1], got {2**63}"),
     (["--replay", "per", "--per.alpha", "2"], "--per.alpha must be in [0, 1], got 2.0"),
     (["--algo", "ppo"], "invalid choice 'ppo'"),
     (["--bogus-flag", "1"], "Unrecognized options: --bogus-flag"),
@@ -123,6 +124,8 @@ def test_evaluate_bad_inputs(tmp_path, capsys):
     assert code == 2 and "not a readable ermrl policy" in err and err.count("\n") == 1
     code, err = run_main(capsys, "evaluate", str(out), "--episodes", "0")
     assert code == 2 and "--episodes must be a positive integer" in err
+    code, err = run_main(capsys, "evaluate", str(out), "--seed", "-1")
+    assert code == 2 and "--seed must be >= 0, got -1" in err and err.count("\n") == 1
 
 
 def test_unknown_command_and_help(capsys):

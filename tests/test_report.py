@@ -3,6 +3,7 @@ missing runs shown as such, the rliable statistics against rliable's own functio
 
 import csv
 import json
+import re
 
 import numpy as np
 import pandas as pd
@@ -11,6 +12,7 @@ from rliable import metrics
 
 from ermrl.core import results
 from ermrl.core.config import VARIANTS, RunConfig, to_dict
+from ermrl.core.errors import ConfigError
 from ermrl.reports import report, stats
 from ermrl.reports.report import ReportArgs
 from ermrl.reports.report_html import make_report
@@ -171,6 +173,14 @@ def test_report_of_an_empty_folder_is_one_clear_error(tmp_path):
         f"ermrl report: error: no ermrl runs under '{tmp_path / 'empty'}' (no */config.json); "
         "run 'ermrl sweep' or 'ermrl train' first"]
     assert not (tmp_path / "empty" / "report").exists()
+
+
+@pytest.mark.parametrize("seed", [-1, 2**32])
+def test_a_bootstrap_seed_numpy_cannot_take_is_refused_before_writing(runs_dir, tmp_path, seed):
+    with pytest.raises(ConfigError, match=re.escape(f"--seed must be in [0, 2**32 - 1] (numpy's "
+                                                    f"seed range), got {seed}")):
+        make_report(ReportArgs(runs_dir=runs_dir, out=tmp_path / "never", seed=seed))
+    assert not (tmp_path / "never").exists()
 
 
 def test_a_folder_holding_one_run_twice_is_one_clear_error(tmp_path):

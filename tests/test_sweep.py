@@ -78,7 +78,7 @@ def test_replay_baselines_are_variants_with_their_settings(tmp_path):
     ({"algos": ["td3"], "envs": []}, "needs at least one env"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": ["a"]}, "seeds must be a list of integers"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "seeds": [0, -3]},
-     "seeds must be integers >= 0, got [0, -3]"),
+     "seeds must be integers in [0, 2**63 - 1], got [0, -3]"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"lr_actor": 1}},
      "unknown setting 'lr_actor'"),
     ({"algos": ["td3"], "envs": ["Hopper-v5"], "overrides": {"seed": 1}}, "may not set seed"),

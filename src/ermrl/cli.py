@@ -169,6 +169,8 @@ def cmd_evaluate(args: Sequence[str]) -> int:
     episodes = a.episodes if a.episodes is not None else (1 if a.video else 10)
     if episodes <= 0:
         raise UsageError(f"--episodes must be a positive integer, got {episodes}")
+    if a.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {a.seed}")
     if a.seconds <= 0 or a.size < 16:
         raise UsageError(f"--seconds must be positive and --size at least 16, got {a.seconds} "
                          f"and {a.size}")

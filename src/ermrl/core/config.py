@@ -17,6 +17,7 @@ from ermrl.core.fields import (
     AT_LEAST_0,
     POSITIVE,
     POSITIVE_NUMBER,
+    SEED,
     STEPS,
     UNIT,
     WIDTHS,
@@ -78,7 +79,7 @@ class RunConfig:
     """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
     total_steps: int = checked(1_000_000, POSITIVE)
     """Environment steps T, warm-up included."""
-    seed: int = checked(0, AT_LEAST_0)
+    seed: int = checked(0, SEED)
     """Seed of everything: networks, noise, sampling, the training env (the eval env uses seed+100)."""
     out: Path | None = None
     """Run folder; default runs/<algo>-<variant>-<env>-s<seed>."""

@@ -253,6 +253,8 @@ def make_report(args: report.ReportArgs) -> int:
         raise RunDirError(f"--reps must be >= 100 for a usable interval, got {args.reps}")
     if args.video_seconds <= 0:
         raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
+    if not 0 <= args.seed < 2**32:
+        raise ConfigError(f"--seed must be in [0, 2**32 - 1] (numpy's seed range), got {args.seed}")
     out = args.out or args.runs_dir / "report"
     runs, evals = report.load_runs(args.runs_dir)
     if args.seeds:
