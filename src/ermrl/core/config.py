@@ -126,8 +126,8 @@ class RunConfig:
 
     eval_every: int = checked(4000, POSITIVE)
     """Evaluate every this many env steps (and at step 0 and at the end)."""
-    eval_episodes: int = checked(10, POSITIVE)
-    """Deterministic episodes per evaluation."""
+    eval_episodes: int = checked(10, within(1, 10_000))
+    """Deterministic episodes per evaluation (eval.csv has a column for each)."""
     log_every: int = checked(1000, POSITIVE)
     """Write a train.csv row every this many env steps."""
     tensorboard: bool = False

@@ -51,8 +51,7 @@ class Engine:
         eval_env.reset(seed=cfg.seed + 100)
         self.env_rng: dict | None = None  # the train env's RNG just before its latest reset
         self.window = LogWindow()
-        self.episodes, self.ep_return = 0, 0.0
-        self.t, self.at_boundary = 0, True
+        self.episodes, self.ep_return, self.t, self.at_boundary = 0, 0.0, 0, True
         self.next_behaviour: Any = None  # behaviour(state, obs), when the latest update made it
         self.pending_updates = 0  # ERE episodic: owed by this episode (0 at a checkpoint)
 
@@ -125,10 +124,8 @@ class Engine:
         """One environment step and the updates it is owed."""
         cfg = self.cfg
         self.env_step(t)
-        # An n-step replay holds nothing until n steps or an episode's end have passed: after a
-        # shorter warm-up, learning starts at the first step with a stored transition.
-        if (t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
-                and len(self.replay)):
+        owed = t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
+        if owed and len(self.replay):  # n-step: empty until n steps or an episode have passed
             if cfg.updates_per_episode:
                 self.pending_updates += cfg.updates_per_step
             else:

@@ -24,7 +24,7 @@ from ermrl.core.errors import ConfigError, Stopped, WriteError
 from ermrl.core.progress import Progress
 from ermrl.core.threads import held_core
 from ermrl.core.types import Explorer, Replay
-from ermrl.training import checkpoint
+from ermrl.training import checkpoint, memory
 from ermrl.training.engine import Engine
 from ermrl.training.envs import action_bounds, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
@@ -63,14 +63,18 @@ class Run:
                                                                            cfg.max_episode_steps)
         obs_dim, act_dim = env_dims(env)
         saved = checkpoint.load_for(self.run_dir, cfg, obs_dim, act_dim) if resume else None
+        memory.check(cfg, obs_dim, act_dim)
+        try:
+            self.engine = Engine(cfg, env, eval_env, obs_dim, act_dim, replay, explorer,
+                                 lambda: checkpoint.what_next(self.run_dir, "fix the cause"))
+        except MemoryError as e:
+            raise memory.refuse_memory_error(e) from None
         # Every check has passed: only now is the folder locked and written.
         if saved is None:
             self.lock = results.create_run_dir(self.run_dir, cfg.overwrite)
         else:
             self.lock = results.RunLock(self.run_dir).acquire()
         try:
-            self.engine = Engine(cfg, env, eval_env, obs_dim, act_dim, replay, explorer,
-                                 lambda: checkpoint.what_next(self.run_dir, "fix the cause"))
             self._open(saved, obs_dim, act_dim)
         except BaseException:
             self.lock.release()
