@@ -19,7 +19,7 @@ from ermrl.core.errors import ConfigError
 from ermrl.core.fields import at_least, within
 
 # Numeric fields that take any value of their type (or that a combination or the machine checks).
-FREE = {"seed", "cpu", "sac.target_entropy", "sac.log_std_min", "sac.log_std_max"}
+FREE = {"cpu", "sac.target_entropy", "sac.log_std_min", "sac.log_std_max"}
 
 
 def numeric_fields(obj, prefix=""):
@@ -59,6 +59,7 @@ def test_bounds_open_and_closed():
 
 @pytest.mark.parametrize(("cfg", "says"), [
     (RunConfig(tau=0.0), "--tau must be in (0, 1], got 0.0"),
+    (RunConfig(seed=2**63), f"--seed must be in [0, 2**63 - 1], got {2**63}"),
     (RunConfig(lr=math.inf), "--lr must be a positive number, got inf"),
     (RunConfig(td3=TD3Config(noise_clip=-0.1)), "--td3.noise-clip must be >= 0, got -0.1"),
     (RunConfig(sac=SACConfig(init_alpha=0.0)), "--sac.init-alpha must be > 0, got 0.0"),
