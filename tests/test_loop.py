@@ -147,3 +147,15 @@ def test_truncation_stores_final_observation_and_bootstraps(tmp_path):
     nxt = s.gather(np.array([len(s) - 1 - 50]))  # first transition of episode 2
     assert not np.allclose(last.next_obs, nxt.obs)
     r.close()
+
+
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_metric_every_update_skipped_logs_nan_without_a_warning(tmp_path):
+    """A fixed SAC temperature skips alpha's loss in every update: its train.csv column is nan,
+    and numpy's 'Mean of empty slice' is not printed for it."""
+    cfg = tiny(tmp_path / "run", algo="sac", env="Pendulum-v1", total_steps=400,
+               sac=SACConfig(alpha=0.0))
+    rows = results.read_csv(loop.run(cfg) / results.TRAIN)
+    learned = [r for r in rows if int(r["step"]) > cfg.warmup_steps]
+    assert learned and all(r["critic_loss"] for r in learned)
+    assert {r["alpha_loss"] for r in learned} == {"nan"}

@@ -27,7 +27,7 @@ HUGE = 10**12
 
 @pytest.mark.parametrize("cls, options, message", [
     (PrioritizedReplayBuffer, dict(per=dict(alpha=-1)),
-     "PrioritizedReplayBuffer: per.alpha must be in [0, 1], got -1"),
+     "PrioritizedReplayBuffer: per.alpha must be >= 0, got -1"),
     (PrioritizedReplayBuffer, dict(per=dict(beta0=5)),
      "PrioritizedReplayBuffer: per.beta0 must be in [0, 1], got 5"),
     (PrioritizedReplayBuffer, dict(per=dict(weight_norm="bogus")),

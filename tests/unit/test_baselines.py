@@ -2,6 +2,7 @@
 sampling laws with fixed seeds."""
 
 import math
+import signal
 
 import jax
 import jax.numpy as jnp
@@ -101,8 +102,18 @@ def test_sampling_refuses_a_tree_it_cannot_draw_from(leaf):
     end; the tree says why instead."""
     tree = SumTree(64)
     tree.set(np.arange(10), np.r_[np.zeros(9), leaf])
-    with pytest.raises(NonFiniteError, match="priorities sum to"):
-        tree.sample(100, 10, np.random.default_rng(0))
+
+    def hung(signum, frame):
+        raise TimeoutError("sampling did not return in 10 s: it redraws forever")
+
+    before = signal.signal(signal.SIGALRM, hung)
+    signal.alarm(10)
+    try:
+        with pytest.raises(NonFiniteError, match="priorities sum to"):
+            tree.sample(100, 10, np.random.default_rng(0))
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, before)
 
 
 def test_min_tree_tracks_the_smallest_leaf():

@@ -118,9 +118,8 @@ class AN2NConfig:
 class PERConfig:
     """Prioritized experience replay, proportional (Schaul et al. 2016; spec 10.2)."""
 
-    alpha: float = checked(0.6, UNIT)
-    """P(i) = p_i^alpha / sum_k p_k^alpha with p_i = |delta_i| + eps; 0 is uniform, 1 fully
-    proportional (the paper's range: above 1 the priorities overflow or vanish)."""
+    alpha: float = checked(0.6, AT_LEAST_0)
+    """P(i) = p_i^alpha / sum_k p_k^alpha with p_i = |delta_i| + eps."""
     beta0: float = checked(0.4, UNIT)
     """Importance-sampling exponent at the first update, annealed linearly ..."""
     beta_end: float = checked(1.0, UNIT)
@@ -136,9 +135,8 @@ class PERConfig:
 class LAPConfig:
     """LAP and PAL (Fujimoto, Meger & Precup 2020; spec 10.4)."""
 
-    alpha: float = checked(0.4, UNIT)
-    """LAP: P(i) proportional to max(|delta_i|, min_priority)^alpha, alpha in [0, 1] as in the
-    paper; PAL's loss uses it too."""
+    alpha: float = checked(0.4, AT_LEAST_0)
+    """LAP: P(i) proportional to max(|delta_i|, min_priority)^alpha; PAL's loss uses it too."""
     min_priority: float = checked(1.0, above(0))
     """Floor of a priority, and the Huber loss's threshold kappa."""
 

@@ -125,7 +125,7 @@ class Engine:
         cfg = self.cfg
         self.env_step(t)
         owed = t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
-        if owed and len(self.replay):  # n-step: empty until n steps or an episode have passed
+        if owed and (cfg.n_step == 1 or len(self.replay)):  # n-step: empty till a window fills
             if cfg.updates_per_episode:
                 self.pending_updates += cfg.updates_per_step
             else:

@@ -63,7 +63,7 @@ class Run:
                                                                            cfg.max_episode_steps)
         obs_dim, act_dim = env_dims(env)
         saved = checkpoint.load_for(self.run_dir, cfg, obs_dim, act_dim) if resume else None
-        memory.check(cfg, obs_dim, act_dim)
+        memory.check(cfg, obs_dim, act_dim, resume=saved is not None)
         try:
             self.engine = Engine(cfg, env, eval_env, obs_dim, act_dim, replay, explorer,
                                  lambda: checkpoint.what_next(self.run_dir, "fix the cause"))

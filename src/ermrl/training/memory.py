@@ -1,81 +1,110 @@
-"""What a run will hold in memory at its fullest, against what the machine has available, checked
-before its folder is written: a replay, network or batch too large for the machine is refused in
-one line at the start, not met hours in by a MemoryError or the kernel's OOM killer (numpy's
-zeroed buffers cost nothing until they fill, so nothing fails at allocation).
+"""What a run will hold in memory at its fullest, against the machine's memory, checked before
+its folder is written: a replay, network or batch that cannot fit in the machine (or its
+container's limit) is refused in one line, not met hours in by a MemoryError or the kernel's OOM
+killer. It refuses only what cannot fit in the whole memory: it reserves nothing, so runs side by
+side (a sweep's workers) or other programs can still exhaust it together.
 
-An estimate, on the generous side: float32 rows of obs, next obs, action and four scalars (the
-storage keeps a next obs only at episode ends, the 1-step layout's rows are smaller); eight
-copies of the parameters (online, target, Adam's two moments, gradients, XLA's temporaries); and
-each layer's activations and their gradients for a batch.
+The parts, as the code allocates them: the replay's rows that the run can fill (float32 obs,
+action and reward, a terminated byte; n-step rows keep their next obs and a discount too), its
+arrays written at once (each storage's int64 `end` column; PER's and LAP's sum and min trees,
+padded to a power of 32), and two more copies of the filled rows while a checkpoint is written;
+eight copies of the parameters (online, target, Adam's two moments, gradients, XLA's
+temporaries); a batch's inputs and each layer's activations and gradients; AN2N's dilemma memory
+and similarity window; and the interpreter, JAX and MuJoCo (about 0.5 GiB). An estimate: it does
+not model XLA's buffers exactly.
 """
 
 from __future__ import annotations
 
 import itertools
 import os
+from pathlib import Path
 
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
 
 GIB = 2**30
+RUNTIME = GIB // 2
 HINTS = {"replay": "--buffer-size (ERM: --erm.key-capacity, --erm.non-capacity)",
          "networks": "--hidden-sizes", "batches": "--batch-size or --hidden-sizes",
-         "AN2N": "--an2n.dilemma-capacity or --an2n.quantile-window"}
+         "AN2N": "--an2n.dilemma-capacity or --an2n.quantile-window", "runtime": "nothing"}
 
 
 def _mlp(sizes: list[int]) -> int:
     return sum((a + 1) * b for a, b in itertools.pairwise(sizes))
 
 
+def _tree(capacity: int) -> int:
+    """Bytes of a segment tree's float64 levels: leaves padded to a power of 32, and parents."""
+    size = 32
+    while size < capacity:
+        size *= 32
+    n = 0
+    while size >= 1:
+        n, size = n + size, size // 32
+    return 8 * n
+
+
+def _storages(cfg: RunConfig) -> tuple[list[int], str]:
+    """Each storage's capacity, and the sampler inside them."""
+    if cfg.replay != "erm":
+        base = cfg.cer.base if cfg.replay == "cer" else cfg.replay
+        return [cfg.buffer_size], base
+    e = cfg.erm
+    return ([e.key_capacity, e.non_capacity] if e.two_buffers else [e.non_capacity],
+            e.within_buffer)
+
+
 def estimate(cfg: RunConfig, obs_dim: int, act_dim: int) -> dict[str, int]:
-    """Bytes by part, at the run's fullest (a buffer holds at most total_steps rows)."""
-    row = 4 * (2 * obs_dim + act_dim + 4)
-    if cfg.replay == "erm":
-        e = cfg.erm
-        capacity = e.key_capacity + e.non_capacity if e.two_buffers else e.non_capacity
-    else:
-        capacity = cfg.buffer_size
-    parts = {"replay": min(capacity, cfg.total_steps) * row}
-    if (cfg.replay in ("per", "lap") or (cfg.replay == "cer" and cfg.cer.base == "per")
-            or (cfg.replay == "erm" and cfg.erm.within_buffer in ("per", "lap"))):
-        parts["replay"] += capacity * 8 * 2  # the sum and min trees are written at once
+    """Bytes by part, at the run's fullest."""
+    row = 4 * (obs_dim + act_dim + 1) + 1 + (4 * obs_dim + 4 if cfg.n_step > 1 else 0)
+    capacities, within = _storages(cfg)
+    filled = min(sum(capacities), cfg.total_steps) * row
+    replay = filled * (3 if cfg.checkpoint_every else 1) + 8 * sum(capacities)
+    if within in ("per", "lap"):
+        trees = 2 if within == "per" and cfg.per.weight_norm == "buffer" else 1
+        replay += trees * sum(_tree(c) for c in capacities)
     widths, critics = list(cfg.hidden_sizes), 1 if cfg.algo == "ddpg" else 2
     params = (_mlp([obs_dim, *widths, act_dim * (2 if cfg.algo == "sac" else 1)])
               + critics * _mlp([obs_dim + act_dim, *widths, 1]))
-    parts["networks"] = params * 4 * 8
-    parts["batches"] = cfg.batch_size * (row + 4 * 4 * sum(widths) * (1 + 2 * critics))
+    parts = {"replay": replay, "networks": params * 4 * 8,
+             "batches": cfg.batch_size * (row + 4 * 4 * sum(widths) * (1 + 2 * critics))}
     if cfg.explore == "an2n":
         a, evals = cfg.an2n, cfg.total_steps // cfg.eval_every + 1
         parts["AN2N"] = (min(a.dilemma_capacity, a.k_dilemma * evals) * obs_dim * 4
                          + min(a.quantile_window, cfg.total_steps) * 8)
-    return parts
+    return parts | {"runtime": RUNTIME}
 
 
-def available() -> int | None:
-    """MemAvailable (Linux), else the free physical pages; None where neither is known."""
+def total_memory() -> int | None:
+    """The machine's physical memory, or its cgroup's limit where that is lower (a container);
+    None where neither is known."""
     try:
-        with open("/proc/meminfo") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+        total = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        total = None
+    try:
+        limit = Path("/sys/fs/cgroup/memory.max").read_text().strip()
+        if limit.isdigit() and (total is None or int(limit) < total):
+            total = int(limit)
     except OSError:
         pass
-    try:
-        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
-    except (ValueError, OSError, AttributeError):
-        return None
+    return total
 
 
-def check(cfg: RunConfig, obs_dim: int, act_dim: int, free: int | None = None) -> None:
+def check(cfg: RunConfig, obs_dim: int, act_dim: int, resume: bool = False,
+          memory: int | None = None) -> None:
     parts = estimate(cfg, obs_dim, act_dim)
-    free = available() if free is None else free
-    if free is None or sum(parts.values()) <= free:
+    memory = total_memory() if memory is None else memory
+    if memory is None or sum(parts.values()) <= memory:
         return
     big = max(parts, key=parts.__getitem__)
     shown = ", ".join(f"{k} {v / GIB:.1f}" for k, v in parts.items() if v >= 0.05 * GIB)
+    then = ("it cannot continue on this machine: resume it on one with more memory" if resume
+            else f"lower {HINTS[big]}")
     raise ConfigError(f"this run would hold about {sum(parts.values()) / GIB:.1f} GiB at its "
-                      f"fullest ({shown}), more than the {free / GIB:.1f} GiB this machine has "
-                      f"available: lower {HINTS[big]}")
+                      f"fullest ({shown}), more than this machine's {memory / GIB:.1f} GiB: "
+                      f"{then}")
 
 
 def refuse_memory_error(e: MemoryError) -> ConfigError:
