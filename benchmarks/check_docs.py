@@ -34,6 +34,10 @@ SECTIONS: dict[str, tuple[str, str, str, list[str], list[str]]] = {
                              ["--only", "Verdicts"]),
     "paper4": ("docs/ablation.md", "## Results: Walker2d-v5 and Swimmer-v5", "paper4-100k",
                ["--no-paper"], []),
+    "replays-hopper": ("docs/experiments.md", "## Results: replay schemes side by side, Hopper-v5, "
+                       "30k steps", "replays-hopper", ["--no-paper"],
+                       ["--only", "Table 1", "--only", "Final", "--only", "Verdicts", "--only",
+                        "IQM", "--only", "Probability"]),
     "td3-1m-stage1": ("docs/replication.md", "### TD3 on HalfCheetah-v5 at 1M steps: stage 1 "
                       "(seeds 0, 5, 10, 15, 20), finished 2026-12-20 14:26 UTC",
                       "paper-td3-halfcheetah-1m", ["--seeds", *map(str, range(0, 21, 5))],
