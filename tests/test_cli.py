@@ -164,6 +164,21 @@ def test_help_shows_each_option_as_one_paragraph():
     assert seen > 80
 
 
+def test_sweep_takes_every_set_flag_not_only_the_last(monkeypatch):
+    import ermrl.studies.sweep
+    from ermrl.cli import merge_repeated
+
+    argv = ["--preset", "quick", "--set", "lr=-1", "seed=2", "--workers", "1", "--set=a=1",
+            "--set", "b=2"]
+    assert merge_repeated(argv, "--set") == ["--preset", "quick", "--workers", "1", "--set",
+                                             "lr=-1", "seed=2", "a=1", "b=2"]
+    assert merge_repeated(["--preset", "quick"], "--set") == ["--preset", "quick"]
+    seen = []
+    monkeypatch.setattr(ermrl.studies.sweep, "run_sweep", lambda a: seen.append(a) or 0)
+    assert main(["sweep", *argv]) == 0
+    assert seen[0].set == ("lr=-1", "seed=2", "a=1", "b=2") and seen[0].workers == 1
+
+
 def test_real_process_prints_no_traceback(tmp_path):
     p = ermrl("train", "--env", "CartPole-v1", "--out", str(tmp_path / "x"))
     assert p.returncode == 2 and "Traceback" not in p.stderr

@@ -202,10 +202,27 @@ def cmd_evaluate(args: Sequence[str]) -> int:
     return 0
 
 
+def merge_repeated(args: Sequence[str], flag: str) -> list[str]:
+    """`--set a=1 --set b=2` as `--set a=1 b=2`: tyro (argparse) would keep the last only."""
+    out, values, seen, i = [], [], False, 0
+    while i < len(args):
+        if args[i] == flag or args[i].startswith(flag + "="):
+            seen, head = True, args[i].partition("=")[2]
+            values += [head] if head else []
+            i += 1
+            while i < len(args) and not args[i].startswith("--"):
+                values.append(args[i])
+                i += 1
+        else:
+            out.append(args[i])
+            i += 1
+    return [*out, flag, *values] if seen else out
+
+
 def cmd_sweep(args: Sequence[str]) -> int:
     from ermrl.studies.sweep import SweepArgs, run_sweep
 
-    return run_sweep(parse(SweepArgs, args, "ermrl sweep"))
+    return run_sweep(parse(SweepArgs, merge_repeated(args, "--set"), "ermrl sweep"))
 
 
 def cmd_report(args: Sequence[str]) -> int:

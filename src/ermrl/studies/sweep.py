@@ -85,7 +85,8 @@ class SweepArgs:
     out: Path | None = None
     """Folder of the sweep's run folders; default runs/<preset or file name>."""
     set: tuple[str, ...] = ()
-    """Extra overrides KEY=VALUE for every run, e.g. --set total_steps=20000 an2n.gate=threshold."""
+    """Extra overrides KEY=VALUE for every run, e.g. --set total_steps=20000 an2n.gate=threshold;
+    repeating the flag adds more."""
     workers: int = os.cpu_count() or 1
     """Runs at a time (local backend); each run is held to a core of its own (--pin-cores)."""
     pin_cores: bool = True
