@@ -41,7 +41,6 @@ def within(lo: float, hi: float, left: str = "[", right: str = "]") -> Check:
 POSITIVE = Check(lambda v: v > 0, "must be a positive integer")
 POSITIVE_NUMBER = Check(lambda v: v > 0 and math.isfinite(v), "must be a positive number")
 AT_LEAST_0, UNIT = at_least(0), within(0, 1)
-SEED_MAX = 2**63 - 1  # JAX turns the seed into a C long
-SEED = Check(lambda v: 0 <= v <= SEED_MAX, "must be in [0, 2**63 - 1]")
+SEED = Check(lambda v: 0 <= v < 2**63, "must be in [0, 2**63 - 1]")  # JAX takes a C long
 WIDTHS = Check(lambda v: len(v) > 0 and all(h > 0 for h in v), "needs one or more positive widths")
 STEPS = Check(lambda v: all(s >= 0 for s in v), "needs steps >= 0")

@@ -19,16 +19,23 @@ from ermrl.core.errors import NonFiniteError
 ARITY = 32
 
 
+def level_sizes(capacity: int) -> list[int]:
+    """The length of each level, leaves first: capacity padded to a power of 32 (at least 32),
+    then each parent level, down to the root's 1."""
+    depth = 1
+    while ARITY**depth < capacity:
+        depth += 1
+    return [ARITY ** (depth - k) for k in range(depth + 1)]
+
+
 class SegmentTree:
     """Leaves and their reduction by `op` (np.add: sum tree; np.minimum: min tree)."""
 
     def __init__(self, capacity: int, op: np.ufunc, fill: float) -> None:
-        depth = 1
-        while ARITY**depth < capacity:
-            depth += 1
-        self.size = ARITY**depth
+        sizes = level_sizes(capacity)
+        self.size = sizes[0]
         self.op, self.fill = op, fill
-        self.levels = [np.full(ARITY ** (depth - k), fill, np.float64) for k in range(depth + 1)]
+        self.levels = [np.full(n, fill, np.float64) for n in sizes]
 
     @property
     def root(self) -> float:

@@ -22,7 +22,7 @@ from typing import Any
 from ermrl.core.checks import validate
 from ermrl.core.config import LEARNERS, RANDOM, VARIANT_NAME, VARIANTS, RunConfig, from_dict, to_dict
 from ermrl.core.errors import ConfigError
-from ermrl.core.fields import SEED_MAX
+from ermrl.core.fields import SEED
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.analysis import Analysis
 
@@ -87,8 +87,7 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
     if bad := [a for a in grid.algos if a not in LEARNERS]:
         raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from "
                           f"{', '.join(LEARNERS)} (and random = true for the random row)")
-    if not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= SEED_MAX
-               for s in grid.seeds):
+    if not all(isinstance(s, int) and not isinstance(s, bool) and SEED.ok(s) for s in grid.seeds):
         raise ConfigError(f"{where}: seeds must be integers in [0, 2**63 - 1], got "
                           f"{list(grid.seeds)}")
     return grid

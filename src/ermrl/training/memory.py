@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
+from ermrl.replay.sumtree import level_sizes
 
 GIB = 2**30
 RUNTIME = GIB // 2
@@ -35,14 +36,8 @@ def _mlp(sizes: list[int]) -> int:
 
 
 def _tree(capacity: int) -> int:
-    """Bytes of a segment tree's float64 levels: leaves padded to a power of 32, and parents."""
-    size = 32
-    while size < capacity:
-        size *= 32
-    n = 0
-    while size >= 1:
-        n, size = n + size, size // 32
-    return 8 * n
+    """Bytes of a segment tree's float64 levels."""
+    return 8 * sum(level_sizes(capacity))
 
 
 def _storages(cfg: RunConfig) -> tuple[list[int], str]:
