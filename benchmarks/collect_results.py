@@ -1,5 +1,6 @@
 """Copy a sweep's evidence into the repository: each finished run's small files (config.json,
-eval.csv, train.csv, DONE; no checkpoints, policies or states) and the sweep's manifest, so that
+eval.csv, train.csv, DONE; no checkpoints or states, and its trained policy only with
+`--with-policy`, about 0.3 MB a run) and the sweep's manifest, so that
 `ermrl report benchmarks/results/<grid>` rebuilds the published tables, and the declared
 analysis (analysis.json) that the report's verdicts follow. Unfinished runs are left out (the
 manifest still lists them, so the report shows them as missing). config.json's `out`, a path of
@@ -20,6 +21,7 @@ from ermrl.core import results
 from ermrl.studies import analysis
 
 FILES = (results.CONFIG, results.EVAL, results.TRAIN, results.DONE)
+POLICY = "policy.safetensors"  # ermrl.training.policy.FILENAME, named here so no JAX is imported
 
 
 def strip_paths(run: Path) -> bool:
@@ -32,12 +34,13 @@ def strip_paths(run: Path) -> bool:
     return True
 
 
-def collect(src: Path, dst: Path) -> int:
+def collect(src: Path, dst: Path, with_policy: bool = False) -> int:
     n = 0
+    files = (*FILES[:-1], POLICY, FILES[-1]) if with_policy else FILES
     for run in sorted(p for p in src.iterdir() if results.is_done(p)):
         out = dst / run.name
         out.mkdir(parents=True, exist_ok=True)
-        for name in FILES:  # DONE last, as a run writes it
+        for name in files:  # DONE last, as a run writes it
             if (run / name).is_file():
                 shutil.copyfile(run / name, out / name)
         strip_paths(out)
@@ -53,6 +56,8 @@ def main() -> None:
     ap.add_argument("src", type=Path, nargs="?")
     ap.add_argument("dst", type=Path, nargs="?")
     ap.add_argument("--strip-only", type=Path, help="only strip the paths of this folder's runs")
+    ap.add_argument("--with-policy", action="store_true",
+                    help="copy each finished run's policy.safetensors too")
     ap.add_argument("--grid", type=Path, help="write this grid's [analysis] into DST (or into "
                     "the --strip-only folder)")
     a = ap.parse_args()
@@ -69,7 +74,7 @@ def main() -> None:
         return
     if a.src is None or a.dst is None:
         ap.error("give SRC and DST, or --strip-only DST")
-    n = collect(a.src, a.dst)
+    n = collect(a.src, a.dst, a.with_policy)
     size = sum(p.stat().st_size for p in a.dst.rglob("*") if p.is_file())
     print(f"{n} finished runs from {a.src} in {a.dst} ({size / 1e6:.2f} MB)")
 

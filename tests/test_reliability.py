@@ -75,6 +75,11 @@ def test_killed_run_resumes_to_the_same_eval_csv_digit_for_digit(tmp_path, algo,
     assert (cut / "eval.csv").read_bytes() == (ref / "eval.csv").read_bytes()
     assert without_speed(cut / "train.csv") == without_speed(ref / "train.csv")
     assert not (cut / checkpoint.FILENAME).exists() and not (cut / results.LOCK).exists()
+    # config.json's usage: one session (the first up to its last checkpoint) and the resume's
+    first, second = json.loads((cut / results.CONFIG).read_text())["usage"]
+    assert first["from_step"] == 0 and first["to_step"] == second["from_step"] > 0
+    assert second["to_step"] == 1800 and all(u["seconds"] > 0 and u["peak_rss_mib"] > 100
+                                             for u in (first, second))
 
 
 @pytest.mark.parametrize("replay", ["per", "ere", "cer"])

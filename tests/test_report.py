@@ -330,3 +330,31 @@ def test_normalised_scores_by_hand():
     rnd = pd.DataFrame(dict(env="E", algo="random", label="Random", final=[0.0, 20.0]))
     got = stats.normalised(pd.concat([sc, rnd])).set_index("label").score
     np.testing.assert_allclose(got.loc["A"], (sc.final[:3].to_numpy() - 10.0) / 250.0)
+
+
+def test_a_declared_pooled_test_waits_for_its_runs_then_is_written(tmp_path):
+    from ermrl.studies import analysis
+    from ermrl.studies.analysis import Analysis, Pooled
+
+    root = tmp_path / "runs"
+    for env in ("Hopper-v5", "Swimmer-v5"):
+        for s in range(3):
+            fake_run(root, "td3", "base", env, s, [0.0, 10.0 + s])
+            fake_run(root, "td3", "erm", env, s, [0.0, 20.0 + s], done=(env, s) != ("Swimmer-v5", 2))
+    analysis.write(root, Analysis("final", (("erm", "base"),), declared="before",
+                                  pooled=Pooled(("erm", "base"), 0.05, ("env",))))
+    make_report(ReportArgs(runs_dir=root, out=tmp_path / "r1", reps=200))
+    md = (tmp_path / "r1" / "report.md").read_text()
+    assert "## The pooled test (declared)" in md and "Not computed yet" in md
+    assert not (tmp_path / "r1" / "pooled.csv").exists()
+    results.mark_done(root / "td3-erm-Swimmer-v5-s2")
+    make_report(ReportArgs(runs_dir=root, out=tmp_path / "r2", reps=200))
+    rows = pd.read_csv(tmp_path / "r2" / "pooled.csv")
+    assert list(rows.analysis) == ["all cells", "Hopper-v5", "Swimmer-v5"]
+    assert rows.p[0] == pytest.approx(2 / 400)  # both cells completely separated: exact, the
+    assert rows.p_holm[1] == pytest.approx(2 * 2 / 20)  # two extremes of 400; one cell: 2 of 20
+    for f in ("pooled.md", "pooled.tex"):
+        assert "all cells" in (tmp_path / "r2" / f).read_text()
+    assert "erm ahead of base on average" in (tmp_path / "r2" / "report.html").read_text()
+    make_report(ReportArgs(runs_dir=root, out=tmp_path / "r3", reps=200, seeds=(0, 1)))
+    assert "Not computed: --seeds selects" in (tmp_path / "r3" / "report.md").read_text()

@@ -39,12 +39,35 @@ def test_defaults_and_a_full_table():
     ({"alphas": [0.01]}, "one level per stage"),
     ({"declared": "maybe"}, "declared must be"),
     ({"metrc": "final"}, "unknown key(s) metrc"),
+    ({"pooled": "erm > base"}, "pooled must be a table"),
+    ({"pooled": {}}, "compare must be one \"variant > variant\" string"),
+    ({"pooled": {"compare": "erm > lin"}}, "names 'lin'"),
+    ({"pooled": {"compare": "erm > base", "by": ["task"]}}, "by must list"),
+    ({"pooled": {"compare": "erm > base", "without": ["td3"]}}, "without must list cells"),
+    ({"pooled": {"compare": "erm > base", "alpha": 0}}, "between 0 and 1"),
+    ({"pooled": {"compare": "erm > base", "draws": 5}}, "unknown key(s) draws"),
+    ({"pooled": {"compare": "erm > base"}, "stages": [5], "alphas": [0.05]}, "do not go together"),
 ])
 def test_a_bad_table_is_one_line(table, says):
     with pytest.raises(ConfigError, match=None) as e:
         parse_grid({**GRID, "analysis": table}, "'g.toml'")
     assert says in str(e.value) and "\n" not in str(e.value)
     assert str(e.value).startswith("'g.toml': [analysis]")
+
+
+def test_a_pooled_table_is_read_written_and_checked_against_the_grid(tmp_path):
+    table = {"compare": ["erm > base"], "pooled": {"compare": "erm > base", "by": ["env"],
+                                                    "without": ["sac Pendulum-v1"]}}
+    grid = parse_grid({**GRID, "analysis": table}, "g")
+    p = grid.analysis.pooled
+    assert (p.compare, p.alpha, p.by, p.without) == (("erm", "base"), 0.05, ("env",),
+                                                     (("sac", "Pendulum-v1"),))
+    analysis.write(tmp_path, grid.analysis)
+    assert analysis.for_folder(tmp_path) == grid.analysis
+    assert "pooled" not in Analysis().to_json()  # older folders' analysis.json stay equal
+    with pytest.raises(ConfigError, match="without names ddpg Nowhere-v0, not a cell"):
+        parse_grid({**GRID, "analysis": {"pooled": {"compare": "erm > base",
+                                                    "without": ["ddpg Nowhere-v0"]}}}, "g")
 
 
 def test_written_read_back_and_not_changed_under_its_runs(tmp_path):

@@ -16,6 +16,7 @@ import contextlib
 import csv
 import io
 import json
+import math
 import shutil
 from importlib import metadata
 from pathlib import Path
@@ -106,6 +107,36 @@ def record_resume(run_dir: Path, step: int) -> None:
     info = read_config(run_dir)
     info.setdefault("resumes", []).append({"step": step, **provenance()})
     write_json_atomic(run_dir / CONFIG, info)
+
+
+def record_usage(run_dir: Path, segment: int, from_step: int, to_step: int,
+                 seconds: float) -> None:
+    """What one session of the run cost (config.json's `usage`, entry `segment`: the first
+    session is 0, each resume adds one): its steps, wall seconds and the process's peak resident
+    memory. Written at each checkpoint and at the end, so a killed session keeps what it had
+    reached at its last checkpoint (the steps after it are run again, and counted again)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+    info = read_config(run_dir)
+    usage = info.setdefault("usage", [])
+    entry = {"from_step": from_step, "to_step": to_step, "seconds": round(seconds, 1),
+             "peak_rss_mib": round(peak, 1), "cpu": provenance().get("cpu")}
+    usage[segment:] = [entry]
+    write_json_atomic(run_dir / CONFIG, info)
+
+
+def usage_totals(info: dict[str, Any]) -> tuple[float, float]:
+    """A run's wall hours (its sessions summed) and peak memory in MiB (its largest session's),
+    from config.json's `usage`; NaN for a run made before usage was recorded."""
+    usage = [u for u in info.get("usage", []) if isinstance(u, dict)]
+    try:
+        if usage:
+            return (sum(float(u["seconds"]) for u in usage) / 3600,
+                    max(float(u["peak_rss_mib"]) for u in usage))
+    except (KeyError, TypeError, ValueError):
+        pass
+    return math.nan, math.nan
 
 
 def eval_columns(episodes: int) -> list[str]:

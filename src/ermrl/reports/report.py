@@ -96,7 +96,9 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
                          seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
                          last_step=last, path=str(d), reason="", listed=name in manifest,
                          code=",".join(dict.fromkeys(code_id(m) or UNKNOWN for m in made)),
-                         cpu=",".join(dict.fromkeys(cpu_features(m) or UNKNOWN for m in made))))
+                         cpu=",".join(dict.fromkeys(cpu_features(m) or UNKNOWN for m in made)),
+                         **dict(zip(("hours", "peak_mib"), results.usage_totals(info),
+                                    strict=True))))
         if len(ev):
             evals.append(ev[["step", "mean_return"]].assign(name=name))
     seen = {r["name"] for r in runs}

@@ -15,12 +15,13 @@ from typing import Any
 import pandas as pd
 
 from ermrl.core import results
-from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import RANDOM
 from ermrl.core.errors import ConfigError, RunDirError
-from ermrl.reports import plots, report, verdicts
+from ermrl.reports import plots, report
 from ermrl.reports import stats as stats_
 from ermrl.reports.made_by import code_versions, cpu_kinds
+from ermrl.reports.render import html_table, write_csv, write_text
+from ermrl.reports.report_verdicts import Sections, pooled_sections, verdict_sections
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.analysis import Analysis
 
@@ -32,72 +33,30 @@ img{max-width:100%;border:1px solid #eee}figure{margin:1.5em 0}figcaption{color:
 .note{color:#555;font-size:.9em}"""
 
 
-def _html_table(w: pd.DataFrame) -> str:
-    head = "".join(f"<th>{html.escape(str(c))}</th>" for c in ["", *w.columns])
-    body = "".join("<tr><td>" + html.escape(str(i)) + "</td>"
-                   + "".join(f"<td>{v}</td>" for v in row) + "</tr>"
-                   for i, row in zip(w.index, w.values))
-    return f"<table><tr>{head}</tr>{body}</table>"
-
-
-def _write(path: Path, text: str) -> None:
-    write_bytes_atomic(path, text.encode())
-
-
-def _csv(df: pd.DataFrame, path: Path, index: bool = True) -> None:
-    """pandas writes in place; a report killed mid-table would leave half a CSV."""
-    _write(path, df.to_csv(index=index))
-
-
 def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list[dict[str, Any]]:
     """Table 1 twice (final, mean over all evaluations) and, optionally, beside the paper's."""
     shown = []
     for metric, what in METRICS.items():
         t = report.table1(runs, sc, metric)
-        _csv(t, out / f"table1_{metric}.csv", index=False)
+        write_csv(t, out / f"table1_{metric}.csv", index=False)
         md = report.wide(t, ("**", "**"))
         caption = (f"Table 1 ({what}): mean ± std over seeds; the highest mean per column in "
                    "bold (a mean, not a verdict: see Verdicts)")
-        _write(out / f"table1_{metric}.md", report.markdown(md) + "\n")
-        _write(out / f"table1_{metric}.tex", report.latex(report.wide(t, (r"\textbf{", "}")),
+        write_text(out / f"table1_{metric}.md", report.markdown(md) + "\n")
+        write_text(out / f"table1_{metric}.tex", report.latex(report.wide(t, (r"\textbf{", "}")),
                                                           caption))
         shown.append(dict(title=caption, md=report.markdown(md),
-                          html=_html_table(report.wide(t, ("<b>", "</b>")))))
+                          html=html_table(report.wide(t, ("<b>", "</b>")))))
         if metric == "final" and not (seeds := report.by_seed(sc, metric)).empty:
-            _write(out / "final_by_seed.md", report.markdown(seeds) + "\n")
+            write_text(out / "final_by_seed.md", report.markdown(seeds) + "\n")
             shown.append(dict(title="Final evaluation of each run, by seed", md=report.markdown(
-                seeds), html=_html_table(seeds)))
+                seeds), html=html_table(seeds)))
         if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
-            _csv(bp, out / "table1_vs_paper.csv")
+            write_csv(bp, out / "table1_vs_paper.csv")
             title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
                      "say which statistic it reports)")
-            shown.append(dict(title=title, md=report.markdown(bp), html=_html_table(bp)))
+            shown.append(dict(title=title, md=report.markdown(bp), html=html_table(bp)))
     return shown
-
-
-Sections = list[dict[str, Any]]
-
-
-def verdict_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: Path,
-                     plan: Analysis, against: str | None, seed: int) -> Sections:
-    """The declared analysis's verdicts, one table per env (verdicts.py): the only place the
-    report says that one row is ahead of another. `planned`: report.planned_seeds."""
-    learners = sc[sc.algo != RANDOM]
-    extra = [(v, against) for v in dict.fromkeys(learners.variant) if against and v != against]
-    fam = verdicts.family(sc, evals, plan, extra, seed, planned)
-    notes = " ".join(fam.notes)
-    if not fam.rows.empty:
-        _csv(fam.rows, out / "verdicts.csv", index=False)
-    shown = []
-    for env, t in verdicts.shown(fam, report.label).items():
-        stem = "verdicts_" + env.lower().replace(":", "_").replace("/", "_")
-        _write(out / f"{stem}.md", report.markdown(t) + "\n")
-        title = f"Verdicts on {env}: the declared comparisons ({plan.metric})"
-        _write(out / f"{stem}.tex", report.latex(t, title))
-        shown.append(dict(title=title, md=report.markdown(t), html=_html_table(t)))
-    head = dict(title="The declared analysis", md=notes,
-                html=f"<p>{html.escape(notes)}</p>")
-    return [head, *shown]
 
 
 def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
@@ -105,8 +64,8 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
     if sc[sc.algo != RANDOM].empty:
         return [], pd.DataFrame()
     agg, poi = stats_.aggregates(sc, reps, seed, against)
-    _csv(agg, out / "iqm.csv", index=False)
-    _csv(poi, out / "probability_of_improvement.csv", index=False)
+    write_csv(agg, out / "iqm.csv", index=False)
+    write_csv(poi, out / "probability_of_improvement.csv", index=False)
     fmt = lambda x: f"{x:.3f}"  # noqa: E731
     a = pd.DataFrame({"IQM": agg.iqm.map(fmt), "95% CI": [f"[{lo:.3f}, {hi:.3f}]" for lo, hi in
                                                           zip(agg.ci_low, agg.ci_high)],
@@ -118,14 +77,14 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
                         f"mean per env), 95% stratified-bootstrap CIs, {reps} replications "
                         "(descriptive)",
                   md=report.markdown(a) if len(a) else "(no finished runs)",
-                  html=_html_table(a) if len(a) else "<p>(no finished runs)</p>")]
+                  html=html_table(a) if len(a) else "<p>(no finished runs)</p>")]
     if len(poi):
         p = pd.DataFrame({"P(X > Y)": poi.p.map(fmt), "95% CI": [
             f"[{lo:.3f}, {hi:.3f}]" for lo, hi in zip(poi.ci_low, poi.ci_high)]}
         ).set_index(poi.comparison)
         shown.append(dict(title="Probability of improvement (rliable; averaged over tasks; "
                                 "descriptive: no test, no correction, see the verdicts)",
-                          md=report.markdown(p), html=_html_table(p)))
+                          md=report.markdown(p), html=html_table(p)))
     return shown, agg
 
 
@@ -133,7 +92,7 @@ def key_table(runs: pd.DataFrame, out: Path) -> Sections:
     k = report.key_fractions(runs)
     if k.empty:
         return []
-    _csv(k, out / "key_fractions.csv", index=False)
+    write_csv(k, out / "key_fractions.csv", index=False)
     ms = lambda m, s: f"{m:.3f}" + ("" if pd.isna(s) else f" ± {s:.3f}")  # noqa: E731
     w = pd.DataFrame({
         "env": k.env, "flagged key (share of steps)": [
@@ -144,7 +103,7 @@ def key_table(runs: pd.DataFrame, out: Path) -> Sections:
     w = w.fillna("–").replace("nan", "–")
     title = ("Key transitions: share of steps AN2N flagged key and share of key-buffer rows in the "
              "minibatches (each run's mean after warm-up; mean ± std over seeds)")
-    return [dict(title=title, md=report.markdown(w), html=_html_table(w))]
+    return [dict(title=title, md=report.markdown(w), html=html_table(w))]
 
 
 def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
@@ -188,7 +147,7 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
 
 
 def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> dict[str, Any]:
-    _csv(runs.drop(columns=["order"]), out / "runs.csv", index=False)
+    write_csv(runs.drop(columns=["order"]), out / "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
@@ -205,7 +164,29 @@ def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> 
         for r in not_done.itertuples()]}).set_index(not_done.name)
     return dict(title=title + " (not finished runs are listed, and left out of the tables)",
                 md=code + "\n\n" + report.markdown(w), html=f"<p>{html.escape(code)}</p>"
-                + _html_table(w))
+                + html_table(w))
+
+
+def cost_table(runs: pd.DataFrame, out: Path) -> Sections:
+    """What each arm's finished runs cost (config.json's `usage`), and on how many CPU kinds
+    they ran: an arm whose runs all fell on one kind of machine says so here."""
+    done = runs[(runs.status == report.DONE) & (runs.algo != RANDOM)]
+    if "hours" not in done or done.hours.isna().all():
+        return []
+    rows = []
+    for lab, g in done.groupby("label", sort=False):
+        h = g.hours.dropna()
+        rows.append(dict(arm=lab, runs=f"{len(h)} of {len(g)}",
+                         hours=f"{h.median():.2f} ({h.min():.2f}-{h.max():.2f})",
+                         peak=f"{g.peak_mib.max():.0f}",
+                         cpus=str(len({k for c in g.cpu for k in str(c).split(",")}))))
+    w = pd.DataFrame(rows).set_index("arm")
+    w.columns = ["runs with a record", "wall hours, median (range)", "peak memory, MiB",
+                 "CPU kinds"]
+    write_csv(w, out / "cost.csv")
+    title = "What the finished runs cost, per arm (wall time summed over a run's sessions)"
+    return [dict(title=title, md=report.markdown(w), html=html_table(
+        w.map(lambda v: html.escape(str(v)))))]
 
 
 def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
@@ -214,9 +195,12 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     planned = report.planned_seeds(runs)  # a damaged run is still one the plan asked for
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
     sc = report.scores(runs, evals)
-    sections = [status, *tables(runs, sc, out, args.paper)]
+    sections = [status, *cost_table(runs, out), *tables(runs, sc, out, args.paper)]
     if not sc[sc.algo != RANDOM].empty:
         sections += verdict_sections(planned, sc, evals, out, plan, args.against, args.seed)
+        if plan.pooled is not None:
+            sections += pooled_sections(planned, sc, evals, out, plan, args.seed,
+                                        bool(args.seeds))
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):
@@ -241,10 +225,10 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
         body.append(f'<figure id="{stem}"><img alt="{stem}.png" src="data:image/png;base64,'
                     f'{data}"><figcaption>{html.escape(caption)} (<a href="{stem}.svg">'
                     f"{stem}.svg</a>)</figcaption></figure>")
-    _write(out / "report.md", "\n".join(md))
+    write_text(out / "report.md", "\n".join(md))
     page = (f"<!doctype html><html><head><meta charset=utf-8><title>ermrl report</title>"
             f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
-    _write(out / "report.html", page)
+    write_text(out / "report.html", page)
     return out / "report.html"
 
 

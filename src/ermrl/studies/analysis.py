@@ -9,6 +9,16 @@ report's verdicts (verdicts.py). Stdlib only.
     alphas = [0.01, 0.045]                # the level at each stage
     declared = "before"                   # "before" the runs, or "after" them (post hoc, labelled)
 
+    [analysis.pooled]                     # optional: one test of one pair over every cell
+    compare = "erm > base"                # the pair, pooled over every (algorithm, env) cell
+    alpha = 0.05                          # two-sided level of the primary pooled test
+    by = ["algo", "env"]                  # secondary families: a pooled test per algorithm (Holm
+                                          # over them), and per env
+    without = ["td3 HalfCheetah-v5"]      # secondary: the pooled test over the other cells
+
+The pooled test itself is reports/pooled.py's; the report computes it only once every planned run
+of its cells has finished (no interim look).
+
 A sweep writes the analysis into its results folder (analysis.json, beside sweep.json), so the
 report, which reads no grid, finds it. A grid without the table gets the defaults, recorded as
 `declared = "none"`, and the report says the analysis was not declared in advance.
@@ -35,6 +45,14 @@ DECLARED = ("before", "after", "none")
 
 
 @dataclass(frozen=True)
+class Pooled:
+    compare: tuple[str, str]
+    alpha: float = 0.05
+    by: tuple[str, ...] = ()  # "algo", "env": one secondary family each
+    without: tuple[tuple[str, str], ...] = ()  # (algo, env) cells left out of a secondary test
+
+
+@dataclass(frozen=True)
 class Analysis:
     metric: str = DEFAULT_METRIC
     compare: tuple[tuple[str, str], ...] | None = None  # None: every variant against 'base'
@@ -42,6 +60,7 @@ class Analysis:
     stages: tuple[int, ...] = ()
     alphas: tuple[float, ...] = ()
     declared: str = "none"
+    pooled: Pooled | None = None
 
     def pairs(self, variants: list[str]) -> list[tuple[str, str]]:
         """The planned family: the declared pairs, or every variant against 'base'."""
@@ -64,6 +83,12 @@ class Analysis:
     def to_json(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["compare"] = None if self.compare is None else [f"{a} > {b}" for a, b in self.compare]
+        if self.pooled is None:  # absent, so the analysis.json of folders made before stays equal
+            del d["pooled"]
+        else:
+            d["pooled"] = {"compare": " > ".join(self.pooled.compare), "alpha": self.pooled.alpha,
+                           "by": list(self.pooled.by),
+                           "without": [f"{a} {e}" for a, e in self.pooled.without]}
         return json.loads(json.dumps({"format": 1, **d}))  # tuples as lists, as read back
 
 
@@ -73,7 +98,7 @@ def parse(raw: Any, where: str, variants: tuple[str, ...] | None = None) -> Anal
     at = f"{where}: [analysis]"
     if not isinstance(raw, dict):
         raise ConfigError(f"{at} must be a table ([analysis] then KEY = VALUE lines), got {raw!r}")
-    known = {"metric", "compare", "alpha", "stages", "alphas", "declared"}
+    known = {"metric", "compare", "alpha", "stages", "alphas", "declared", "pooled"}
     if unknown := sorted(set(raw) - known):
         raise ConfigError(f"{at}: unknown key(s) {', '.join(unknown)}; it has "
                           f"{', '.join(sorted(known))}")
@@ -97,7 +122,39 @@ def parse(raw: Any, where: str, variants: tuple[str, ...] | None = None) -> Anal
     if declared not in ("before", "after"):
         raise ConfigError(f"{at}: declared must be \"before\" (the runs) or \"after\" (post hoc), "
                           f"got {declared!r}")
-    return Analysis(metric, compare, alpha, tuple(stages), tuple(alphas), declared)
+    pooled = _pooled(raw["pooled"], at, variants) if "pooled" in raw else None
+    if pooled is not None and stages:
+        raise ConfigError(f"{at}: pooled and stages do not go together (the pooled test has one "
+                          "look, once every planned run is done); drop one of them")
+    return Analysis(metric, compare, alpha, tuple(stages), tuple(alphas), declared, pooled)
+
+
+def _pooled(raw: Any, at: str, variants: tuple[str, ...] | None) -> Pooled:
+    at = f"{at}.pooled"
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{at} must be a table ([analysis.pooled] then KEY = VALUE lines), got "
+                          f"{raw!r}")
+    known = {"compare", "alpha", "by", "without"}
+    if unknown := sorted(set(raw) - known):
+        raise ConfigError(f"{at}: unknown key(s) {', '.join(unknown)}; it has "
+                          f"{', '.join(sorted(known))}")
+    if "compare" not in raw or not isinstance(raw["compare"], str):
+        raise ConfigError(f"{at}: compare must be one \"variant > variant\" string (compare = "
+                          f"\"erm > base\"), got {raw.get('compare')!r}")
+    (pair,) = _compare([raw["compare"]], at, variants)
+    alpha = _level(raw.get("alpha", 0.05), f"{at}: alpha")
+    by = raw.get("by", [])
+    if not (isinstance(by, list) and all(b in ("algo", "env") for b in by)
+            and len(set(by)) == len(by)):
+        raise ConfigError(f"{at}: by must list \"algo\" and/or \"env\" once each (by = "
+                          f"[\"algo\", \"env\"]), got {by!r}")
+    without = raw.get("without", [])
+    cells = [w.split() for w in without] if isinstance(without, list) and all(
+        isinstance(w, str) for w in without) else None
+    if cells is None or any(len(c) != 2 for c in cells):
+        raise ConfigError(f"{at}: without must list cells as \"ALGO ENV\" strings (without = "
+                          f"[\"td3 HalfCheetah-v5\"]), got {without!r}")
+    return Pooled(pair, alpha, tuple(by), tuple((a, e) for a, e in cells))
 
 
 def _is_int(x: Any) -> bool:
@@ -182,6 +239,8 @@ def read(path: Path) -> Analysis:
     body = {k: v for k, v in raw.items() if k not in ("format", "declared")}
     if body.get("compare") is None:
         body.pop("compare", None)
+    if body.get("pooled") is None:
+        body.pop("pooled", None)
     got = parse(body, where)
     if declared not in DECLARED:
         raise ConfigError(f"{where}: declared must be one of {', '.join(DECLARED)}, got "

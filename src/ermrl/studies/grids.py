@@ -79,6 +79,10 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
                                                                       grid.variants))
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
+    if (pooled := grid.analysis.pooled) is not None and (bad := [
+            f"{a} {e}" for a, e in pooled.without if a not in grid.algos or e not in grid.envs]):
+        raise ConfigError(f"{where}: [analysis.pooled] without names {', '.join(bad)}, not a "
+                          "cell of this grid (an algorithm of algos and an env of envs)")
     if not grid.envs or not (grid.algos or grid.random):
         raise ConfigError(f"{where}: needs at least one env and one algorithm (or random = true)")
     if bad := [v for v in grid.variants if v not in VARIANTS and v not in custom]:

@@ -11,6 +11,7 @@ import dataclasses
 import logging
 import signal
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -96,6 +97,8 @@ class Run:
         self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns(),
                                         offsets["train"])
         self.tb = _tensorboard(cfg, self.run_dir)
+        self.started = (time.monotonic(), e.t, len(results.read_config(self.run_dir)
+                                                   .get("usage", [])))
         every = cfg.checkpoint_every
         self.next_checkpoint = (e.t // every + 1) * every if every else None
 
@@ -154,8 +157,14 @@ class Run:
         e = self.engine
         e.check_finite()  # a checkpoint is always a good one
         checkpoint.save(self.run_dir, self.cfg, (int(e.obs.shape[0]), e.act_dim), self.snapshot(t))
+        self.usage(t)
         every = self.cfg.checkpoint_every
         self.next_checkpoint = (t // every + 1) * every if every else None
+
+    def usage(self, t: int) -> None:
+        """This session's steps, wall time and peak memory, into config.json."""
+        t0, step0, segment = self.started
+        results.record_usage(self.run_dir, segment, step0, t, time.monotonic() - t0)
 
     def finish(self) -> None:
         e = self.engine
@@ -163,6 +172,7 @@ class Run:
         lo, hi = action_bounds(e.env)
         save_policy(self.run_dir / FILENAME, e.agent.actor_params(e.state),
                     algo=self.cfg.algo, act_dim=e.act_dim, action_low=lo, action_high=hi)
+        self.usage(self.engine.t)
         self.close(done=True)
 
     def close(self, done: bool = False) -> None:
