@@ -7,6 +7,7 @@ import pytest
 
 from ermrl.cli import main
 from ermrl.core import results
+from ermrl.core.damage import damage
 from ermrl.training import checkpoint
 from test_reliability import RUN, without_speed
 
@@ -115,5 +116,5 @@ def test_damaged_folders_are_reported_refused_and_redone_on_request(tmp_path, ca
     assert main(["sweep", "--file", str(grid), "--out", str(out), "--redo-damaged"]) == 0
     said = capsys.readouterr().out
     assert "3 damaged to redo" in said and "3 done, 1 skipped" in said
-    assert all(results.damage(r) is None and results.is_done(r) for r in runs)
+    assert all(damage(r) is None and results.is_done(r) for r in runs)
     assert json.loads(runs[0].joinpath("config.json").read_text())["config"]["seed"] == 0

@@ -14,6 +14,7 @@ from ermrl.core import results
 from ermrl.core.config import VARIANTS, RunConfig, to_dict
 from ermrl.core.errors import ConfigError
 from ermrl.reports import report, stats
+from ermrl.reports.render import Strong, markdown_table
 from ermrl.reports.report import ReportArgs
 from ermrl.reports.report_html import make_report
 
@@ -76,8 +77,9 @@ def test_table1_matches_numbers_computed_by_hand(runs_dir):
     # Swimmer: one of two TD3+ERM seeds finished, one TD3 seed missing.
     sw = final.loc[("TD3+ERM", "Swimmer-v5")]
     assert (sw.n_done, sw.n_expected, sw["mean"]) == (1, 2, 11.0)
-    assert report.cell(sw, ("**", "**")) == "**11.0** (1/2)"
-    wide = report.wide(report.table1(runs, sc, "final"), ("**", "**"))
+    assert report.cell(sw) == Strong("11.0", " (1/2)")
+    assert markdown_table(pd.DataFrame({"x": [report.cell(sw)]})).endswith("| **11.0** (1/2) |")
+    wide = report.wide(report.table1(runs, sc, "final"))
     assert wide.loc["TD3", "Hopper-v5"] == "40.0 ± 20.0"
     assert wide.loc["TD3", "Swimmer-v5"] == "7.0 (1/2)"
 

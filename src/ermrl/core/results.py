@@ -224,47 +224,6 @@ def last_step(run_dir: Path) -> int:
         return 0
 
 
-def damage(run_dir: Path) -> str | None:
-    """Why a run folder cannot be trusted (None if it can): an unreadable config.json, a garbled
-    eval.csv row, DONE without evaluations. A partial last row of an unfinished run is not
-    damage: a kill can leave one, and a resume cuts it."""
-    d = Path(run_dir)
-    try:
-        info = json.loads((d / CONFIG).read_text())
-        if not isinstance(info, dict) or not isinstance(info.get("config"), dict) \
-                or "algo" not in info["config"] or "env" not in info["config"]:
-            return f"{CONFIG} holds no run config"
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        return f"{CONFIG} cannot be read ({type(e).__name__}: {str(e)[:60]})"
-    done, path = is_done(d), d / EVAL
-    if not path.is_file():
-        return f"DONE but no {EVAL}" if done else None
-    return _eval_damage(path, done)
-
-
-def _eval_damage(path: Path, done: bool) -> str | None:
-    try:
-        with path.open(newline="") as f:
-            rows = list(csv.reader(f))
-    except (OSError, UnicodeDecodeError, csv.Error) as e:
-        return f"{EVAL} cannot be read ({type(e).__name__})"
-    if not rows or rows[0][:2] != ["step", "mean_return"]:
-        return f"{EVAL} has no header" if rows or done else None
-    for i, row in enumerate(rows[1:], start=2):
-        last = i == len(rows)
-        try:
-            if len(row) != len(rows[0]):
-                raise ValueError
-            int(row[0]), float(row[1])
-        except ValueError:
-            if last and not done:
-                break
-            return f"{EVAL} line {i} is garbled"
-    if done and len(rows) < 2:
-        return f"DONE but {EVAL} has no evaluations"
-    return None
-
-
 def read_config(run_dir: Path) -> dict[str, Any]:
     path = Path(run_dir) / CONFIG
     if not path.is_file():

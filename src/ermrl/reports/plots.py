@@ -1,8 +1,10 @@
 """The report's figures, each saved as PNG and SVG; every function returns [(stem, caption)].
 
 Learning curves in the style of the paper's Figures 4-7 (with its Table 1 cells where our runs
-have its budget), the key shares over training, Figure 2 (linear vs uniform sampler), Figure 1
-(state drift between two training stages) and the rliable interval plot.
+have its budget), the key shares over training and the rliable interval plot; the paper's
+diagnostic Figures 1 and 2 are plots_paper.py's. File names go through render.stem, and text
+is drawn with matplotlib's math parsing off: a `$` in an env's or variant's name from a run
+folder is a character, not the start of a formula that fails to parse.
 """
 
 from __future__ import annotations
@@ -20,8 +22,10 @@ import pandas as pd
 from ermrl.core import results
 from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import LEARNERS
+from ermrl.reports.render import stem
 from ermrl.reports.report import read_train, task
 
+matplotlib.rcParams["text.parse_math"] = False  # read by each Text as it is made
 Figure = tuple[str, str]
 PAPER_STEPS = 1_000_000  # the paper trains every learner for 1M steps and reads Table 1 there
 COLOURS = {"base": "tab:blue", "erm": "tab:red", "linear": "tab:green", "an2n": "tab:orange",
@@ -42,13 +46,14 @@ def palette(variants: list[str]) -> dict[str, str]:
     return {**fixed, **{v: free[i % len(free)] for i, v in enumerate(others)}}
 
 
-def save(fig: plt.Figure, out: Path, stem: str) -> None:
-    """PNG and SVG, each written whole or not at all (savefig writes in place)."""
+def save(fig: plt.Figure, out: Path, name: str) -> None:
+    """PNG and SVG, each written whole or not at all (savefig writes in place); `name` is a
+    render.stem."""
     fig.tight_layout()
     for suffix, kw in ((".png", {"dpi": 110}), (".svg", {})):
         buf = io.BytesIO()
         fig.savefig(buf, format=suffix[1:], bbox_inches="tight", **kw)  # with a legend below
-        write_bytes_atomic(out / f"{stem}{suffix}", buf.getvalue())
+        write_bytes_atomic(out / f"{name}{suffix}", buf.getvalue())
     plt.close(fig)
 
 
@@ -122,9 +127,9 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
         for lab, g in done[done.env == env].groupby("label", sort=False):
             _band(ax, evals, list(g.name), lab, None)
         _finish(ax, env)
-        stem = f"all_{env.replace(':', '_').replace('/', '_')}"
-        save(fig, out, stem)
-        figs.append((stem, f"Every algorithm and variant on {env} (the paper's Figure 7a)"))
+        name = stem(f"all_{env}")
+        save(fig, out, name)
+        figs.append((name, f"Every algorithm and variant on {env} (the paper's Figure 7a)"))
     return figs
 
 
@@ -217,72 +222,10 @@ def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
                 ax.legend(fontsize=8)
             else:
                 ax.text(0.5, 0.5, "not logged", ha="center", transform=ax.transAxes)
-        stem = f"key_{algo}_{env.replace(':', '_').replace('/', '_')}"
-        save(fig, out, stem)
-        figs.append((stem, caption))
+        name = stem(f"key_{algo}_{env}")
+        save(fig, out, name)
+        figs.append((name, caption))
     return figs
-
-
-def sampler_histogram(out: Path, size: int = 1000, draws: int = 200_000) -> list[Figure]:
-    """Figure 2: where the linear sampler draws in a full buffer, against the uniform one."""
-    from ermrl.replay.samplers import linear, uniform
-
-    rng = np.random.default_rng(0)
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    bins = np.linspace(0, size, 41)
-    for name, f in (("uniform", uniform), ("linear", linear)):
-        age = f(size, draws, rng)
-        ax.hist(size - 1 - age, bins=bins, density=True, histtype="step", lw=1.6, label=name)
-    k = np.arange(size)  # age rank from the oldest
-    ax.plot(k, (2 * k + 1) / size**2, "k--", lw=0.8, label="linear pmf (2k+1)/n²")
-    ax.set(xlabel="buffer position (oldest 0 → newest)", ylabel="probability",
-           title=f"Sampling {draws:,} indices from a buffer of {size}")
-    ax.legend(fontsize=8)
-    save(fig, out, "fig2_sampler")
-    return [("fig2_sampler", "The linear (recency-weighted) sampler against the uniform one "
-                             "(the paper's Figure 2); the dashed line is the exact pmf")]
-
-
-def state_drift(runs: pd.DataFrame, out: Path, per_stage: int = 100) -> list[Figure]:
-    """Figure 1: evaluation states at two training stages, coloured by Q, with the per-dimension
-    shift of the mean in units of the pooled std. One figure per env, from the first finished
-    run (DDPG first, as in the paper) that recorded two stages."""
-    figs = []
-    done = runs[runs.status == "done"].sort_values("order")
-    for _, g in done.groupby("env"):
-        for path in g.path:
-            stages = sorted(Path(path, results.STATES).glob("step_*.npz"),
-                            key=lambda p: int(p.stem.split("_")[1]))
-            if len(stages) >= 2:
-                figs.append(_drift_figure(Path(path), stages[0], stages[-1], out, per_stage))
-                break
-    return figs
-
-
-def _drift_figure(run: Path, a: Path, b: Path, out: Path, per_stage: int) -> Figure:
-    rng = np.random.default_rng(0)
-    data = [np.load(p, allow_pickle=False) for p in (a, b)]
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
-    for ax, d, tag in zip(axes[:2], data, "ab"):
-        s, q = d["states"], d["q"]
-        idx = rng.choice(len(s), size=min(per_stage, len(s)), replace=False)
-        dims = np.arange(s.shape[1])
-        for i in idx:
-            ax.plot(dims, s[i], color=plt.cm.viridis((q[i] - q.min()) / (np.ptp(q) or 1)),
-                    lw=0.6, alpha=0.6)
-        sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(q.min(), q.max()))
-        fig.colorbar(sm, ax=ax, label="Q(s, π(s))")
-        ax.set(title=f"({tag}) states at step {int(d['step'])}", xlabel="state dimension",
-               ylabel="value")
-    sa, sb = data[0]["states"], data[1]["states"]
-    pooled = np.sqrt(0.5 * (sa.var(0) + sb.var(0))) + 1e-8
-    axes[2].bar(np.arange(sa.shape[1]), np.abs(sb.mean(0) - sa.mean(0)) / pooled)
-    axes[2].set(title="shift of the mean (in pooled std)", xlabel="state dimension")
-    stem = f"fig1_states_{run.name}"
-    save(fig, out, stem)
-    return stem, (f"State drift in {run.name} (the paper's Figure 1): {per_stage} evaluation "
-                  f"states from each stage, coloured by the critic's value, and how far each "
-                  "dimension's mean moved")
 
 
 def intervals(agg: pd.DataFrame, out: Path) -> list[Figure]:

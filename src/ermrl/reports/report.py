@@ -18,8 +18,10 @@ import tyro
 
 from ermrl.core import results
 from ermrl.core.config import LEARNERS, RANDOM, VARIANTS
+from ermrl.core.damage import damage
 from ermrl.core.errors import RunDirError
 from ermrl.core.provenance import code_id, cpu_features
+from ermrl.reports.render import Strong
 
 ALGO_ORDER = (RANDOM, *LEARNERS)
 DONE, UNFINISHED, MISSING, DAMAGED = "done", "unfinished", "missing", "damaged"
@@ -79,7 +81,7 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     manifest = (results.read_json(root / results.MANIFEST)["runs"]
                 if (root / results.MANIFEST).is_file() else {})
     for d in find_runs(root):
-        if (why := results.damage(d)) is not None:  # what it was, where the sweep's manifest says
+        if (why := damage(d)) is not None:  # what it was, where the sweep's manifest says
             m = manifest.get(d.name, dict(algo="?", variant="?", env="?", seed=-1, total_steps=0))
             runs.append(dict(name=d.name, **m, status=DAMAGED, last_step=0, path=str(d),
                              reason=why, listed=d.name in manifest))
@@ -176,17 +178,18 @@ def table1(runs: pd.DataFrame, sc: pd.DataFrame, metric: str) -> pd.DataFrame:
     return t.sort_values(["order", "env"]).drop(columns="order").reset_index(drop=True)
 
 
-def cell(r: pd.Series, bold: tuple[str, str]) -> str:
+def cell(r: pd.Series) -> str | Strong:
+    """A Table 1 cell: mean ± std, the highest mean of its column marked (render.Strong), and
+    n/m where only n of m seeds finished."""
     if r.n_done == 0:
         return "not run" if r.n_expected else "–"
     text = _num(r["mean"]) + ("" if math.isnan(r["std"]) else f" ± {_num(r['std'], r['mean'])}")
-    if r.best:
-        text = f"{bold[0]}{text}{bold[1]}"
-    return text + ("" if r.n_done == r.n_expected else f" ({r.n_done}/{r.n_expected})")
+    tail = "" if r.n_done == r.n_expected else f" ({r.n_done}/{r.n_expected})"
+    return Strong(text, tail) if r.best else text + tail
 
 
-def wide(t: pd.DataFrame, bold: tuple[str, str]) -> pd.DataFrame:
-    t = t.assign(text=[cell(r, bold) for _, r in t.iterrows()])
+def wide(t: pd.DataFrame) -> pd.DataFrame:
+    t = t.assign(text=[cell(r) for _, r in t.iterrows()])
     w = t.pivot(index="row", columns="env", values="text").fillna("–")
     return w.loc[list(dict.fromkeys(t.row))]
 
@@ -201,23 +204,6 @@ def by_seed(sc: pd.DataFrame, metric: str) -> pd.DataFrame:
     w = t.pivot(index="key", columns="seed", values="text").fillna("")
     w.columns = [f"seed {c}" for c in w.columns]
     return w.loc[list(dict.fromkeys(t.sort_values(["env", "order"]).key))]
-
-
-def markdown(w: pd.DataFrame) -> str:
-    cols = ["", *w.columns]
-    lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    lines += ["| " + " | ".join([idx, *row]) + " |" for idx, row in zip(w.index, w.values)]
-    return "\n".join(lines)
-
-
-def latex(w: pd.DataFrame, caption: str) -> str:
-    esc = lambda s: str(s).replace("±", r"$\pm$").replace("_", r"\_")  # noqa: E731
-    lines = [r"\begin{table}[t]", r"\centering", rf"\caption{{{caption}}}",
-             r"\begin{tabular}{l" + "r" * len(w.columns) + "}", r"\toprule",
-             " & ".join(["", *map(esc, w.columns)]) + r" \\", r"\midrule"]
-    lines += [" & ".join([esc(i), *map(esc, row)]) + r" \\" for i, row in zip(w.index, w.values)]
-    lines += [r"\bottomrule", r"\end{tabular}", r"\end{table}"]
-    return "\n".join(lines) + "\n"
 
 
 def paper_table() -> pd.DataFrame:
@@ -242,7 +228,7 @@ def beside_paper(t: pd.DataFrame) -> pd.DataFrame | None:
     m = ours.merge(p, on=["row", "base"], how="inner", suffixes=("", "_paper"))
     if m.empty:
         return None
-    m["ours"] = [cell(r, ("", "")) for _, r in m.iterrows()]
+    m["ours"] = [str(cell(r)) for _, r in m.iterrows()]  # unmarked beside the paper
     m["paper"] = [f"{r.mean_paper:.0f} ± {r.std_paper:.0f}" for _, r in m.iterrows()]
     out = m.pivot(index="row", columns="base", values=["ours", "paper"]).swaplevel(axis=1)
     out = out.sort_index(axis=1, level=0)

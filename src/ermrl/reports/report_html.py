@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import base64
 import dataclasses
-import html
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -17,10 +16,20 @@ import pandas as pd
 from ermrl.core import results
 from ermrl.core.config import RANDOM
 from ermrl.core.errors import ConfigError, RunDirError
-from ermrl.reports import plots, report
+from ermrl.reports import plots, plots_paper, report
 from ermrl.reports import stats as stats_
 from ermrl.reports.made_by import code_versions, cpu_kinds
-from ermrl.reports.render import html_table, write_csv, write_text
+from ermrl.reports.render import (
+    html_text,
+    latex_table,
+    markdown_table,
+    md_text,
+    stem,
+    table_section,
+    text_section,
+    write_csv,
+    write_text,
+)
 from ermrl.reports.report_verdicts import Sections, pooled_sections, verdict_sections
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.analysis import Analysis
@@ -39,23 +48,20 @@ def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list
     for metric, what in METRICS.items():
         t = report.table1(runs, sc, metric)
         write_csv(t, out / f"table1_{metric}.csv", index=False)
-        md = report.wide(t, ("**", "**"))
+        w = report.wide(t)
         caption = (f"Table 1 ({what}): mean ± std over seeds; the highest mean per column in "
                    "bold (a mean, not a verdict: see Verdicts)")
-        write_text(out / f"table1_{metric}.md", report.markdown(md) + "\n")
-        write_text(out / f"table1_{metric}.tex", report.latex(report.wide(t, (r"\textbf{", "}")),
-                                                          caption))
-        shown.append(dict(title=caption, md=report.markdown(md),
-                          html=html_table(report.wide(t, ("<b>", "</b>")))))
+        write_text(out / f"table1_{metric}.md", markdown_table(w) + "\n")
+        write_text(out / f"table1_{metric}.tex", latex_table(w, caption))
+        shown.append(table_section(caption, w))
         if metric == "final" and not (seeds := report.by_seed(sc, metric)).empty:
-            write_text(out / "final_by_seed.md", report.markdown(seeds) + "\n")
-            shown.append(dict(title="Final evaluation of each run, by seed", md=report.markdown(
-                seeds), html=html_table(seeds)))
+            write_text(out / "final_by_seed.md", markdown_table(seeds) + "\n")
+            shown.append(table_section("Final evaluation of each run, by seed", seeds))
         if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
             write_csv(bp, out / "table1_vs_paper.csv")
             title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
                      "say which statistic it reports)")
-            shown.append(dict(title=title, md=report.markdown(bp), html=html_table(bp)))
+            shown.append(table_section(title, bp))
     return shown
 
 
@@ -73,18 +79,15 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
                      ).set_index(agg.row) if len(agg) else pd.DataFrame()
     zero = ("random policy" if (sc.algo == RANDOM).any()
             else "lowest run's final return, as there are no random-policy runs")
-    shown = [dict(title=f"IQM of the normalised final return (0 = {zero}, 1 = best row's "
-                        f"mean per env), 95% stratified-bootstrap CIs, {reps} replications "
-                        "(descriptive)",
-                  md=report.markdown(a) if len(a) else "(no finished runs)",
-                  html=html_table(a) if len(a) else "<p>(no finished runs)</p>")]
+    title = (f"IQM of the normalised final return (0 = {zero}, 1 = best row's mean per env), "
+             f"95% stratified-bootstrap CIs, {reps} replications (descriptive)")
+    shown = [table_section(title, a) if len(a) else text_section(title, "(no finished runs)")]
     if len(poi):
         p = pd.DataFrame({"P(X > Y)": poi.p.map(fmt), "95% CI": [
             f"[{lo:.3f}, {hi:.3f}]" for lo, hi in zip(poi.ci_low, poi.ci_high)]}
         ).set_index(poi.comparison)
-        shown.append(dict(title="Probability of improvement (rliable; averaged over tasks; "
-                                "descriptive: no test, no correction, see the verdicts)",
-                          md=report.markdown(p), html=html_table(p)))
+        shown.append(table_section("Probability of improvement (rliable; averaged over tasks; "
+                                   "descriptive: no test, no correction, see the verdicts)", p))
     return shown, agg
 
 
@@ -103,7 +106,7 @@ def key_table(runs: pd.DataFrame, out: Path) -> Sections:
     w = w.fillna("–").replace("nan", "–")
     title = ("Key transitions: share of steps AN2N flagged key and share of key-buffer rows in the "
              "minibatches (each run's mean after warm-up; mean ± std over seeds)")
-    return [dict(title=title, md=report.markdown(w), html=html_table(w))]
+    return [table_section(title, w)]
 
 
 def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
@@ -122,25 +125,25 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
     learners = sc[sc.algo != RANDOM]
     for (lab, env), g in learners.groupby(["label", "env"], sort=False):
         best = g.loc[g["final"].idxmax()]
-        stem = f"video_{lab}_{env}".lower().replace("+", "_").replace(":", "_").replace("/", "_")
+        name = stem(f"video_{lab}_{env}".lower().replace("+", "_"))
         what = f"{lab} on {env}: {best['name']} (final return {best['final']:.1f})"
         try:
             config = results.read_config(Path(best.path))["config"]
             images, fps = video.frames(env, NumpyPolicy.load(Path(best.path)), 1, seconds, 1000,
                                        config.get("max_episode_steps"), size=320)
             if ext == "mp4":
-                video.write(out / f"{stem}.mp4", images, fps)
+                video.write(out / f"{name}.mp4", images, fps)
             else:
-                video.filmstrip(out / f"{stem}.png", images)
+                video.filmstrip(out / f"{name}.png", images)
         except ErmrlError as e:
-            md.append(f"- {what}: not filmed ({e})")
-            body.append(f"<p class=note>{html.escape(what)}: not filmed ({html.escape(str(e))})</p>")
+            md.append(f"- {md_text(what)}: not filmed ({md_text(e)})")
+            body.append(f"<p class=note>{html_text(what)}: not filmed ({html_text(e)})</p>")
             continue
-        data = base64.b64encode((out / f"{stem}.{ext}").read_bytes()).decode()
+        data = base64.b64encode((out / f"{name}.{ext}").read_bytes()).decode()
         tag = (f'<video controls loop muted src="data:video/mp4;base64,{data}"></video>'
-               if ext == "mp4" else f'<img alt="{stem}.png" src="data:image/png;base64,{data}">')
-        md.append(f"- [{what}]({stem}.{ext})")
-        body.append(f"<figure>{tag}<figcaption>{html.escape(what)}</figcaption></figure>")
+               if ext == "mp4" else f'<img alt="{name}.png" src="data:image/png;base64,{data}">')
+        md.append(f"- [{md_text(what)}]({name}.{ext})")
+        body.append(f"<figure>{tag}<figcaption>{html_text(what)}</figcaption></figure>")
     title = ("The best seed's final policy of each row, filmed" +
              ("" if ext == "mp4" else " (filmstrips: no ffmpeg here; pip install 'ermrl[video]')"))
     return [dict(title=title, md="\n".join(md), html="".join(body))]
@@ -157,14 +160,12 @@ def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> 
         code = (f"Seeds {', '.join(map(str, sorted(seeds)))} only (--seeds): the folder's runs "
                 f"of other seeds are left out of every table and test. {code}").strip()
     if not_done.empty:
-        return dict(title=title, md=f"Every run is finished. {code}",
-                    html=f"<p>Every run is finished. {html.escape(code)}</p>")
+        return text_section(title, f"Every run is finished. {code}")
     w = pd.DataFrame({"status": not_done.status, "progress": [
         f"{r.last_step}/{r.total_steps}" if r.status == report.UNFINISHED else r.reason or "–"
         for r in not_done.itertuples()]}).set_index(not_done.name)
-    return dict(title=title + " (not finished runs are listed, and left out of the tables)",
-                md=code + "\n\n" + report.markdown(w), html=f"<p>{html.escape(code)}</p>"
-                + html_table(w))
+    return table_section(title + " (not finished runs are listed, and left out of the tables)", w,
+                         code)
 
 
 def cost_table(runs: pd.DataFrame, out: Path) -> Sections:
@@ -185,8 +186,7 @@ def cost_table(runs: pd.DataFrame, out: Path) -> Sections:
                  "CPU kinds"]
     write_csv(w, out / "cost.csv")
     title = "What the finished runs cost, per arm (wall time summed over a run's sessions)"
-    return [dict(title=title, md=report.markdown(w), html=html_table(
-        w.map(lambda v: html.escape(str(v)))))]
+    return [table_section(title, w)]
 
 
 def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
@@ -208,23 +208,25 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     paper = report.paper_table() if args.paper else None
     figs = (plots.curves(runs, evals, out, paper) + plots.key_shares(runs, out)
             + plots.intervals(agg, out)
-            + plots.state_drift(runs, out) + plots.sampler_histogram(out))
+            + plots_paper.state_drift(runs, out) + plots_paper.sampler_histogram(out))
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
-    src = html.escape(str(args.runs_dir))
-    md = [f"# ermrl report: {args.runs_dir}", f"_{stamp}_", ""]
+    src = html_text(args.runs_dir)
+    md = [f"# ermrl report: {md_text(args.runs_dir)}", f"_{stamp}_", ""]
     body = [f"<h1>ermrl report</h1><p class=note>{src}, {stamp}. Tables: final = the last "
             "evaluation; mean over all = the mean of every evaluation of a run; n/m = n of m "
             "seeds finished.</p>"]
     for s in sections:
-        md += [f"## {s['title']}", "", s["md"], ""]
-        body.append(f"<h2>{html.escape(s['title'])}</h2>{s['html']}")
+        md += [f"## {md_text(s['title'])}", "", s["md"], ""]
+        body.append(f"<h2>{html_text(s['title'])}</h2>{s['html']}")
     body.append("<h2>Figures</h2>")
-    for stem, caption in figs:
-        md += [f"![{caption}]({stem}.png)", "", f"_{caption}_ ([svg]({stem}.svg))", ""]
-        data = base64.b64encode((out / f"{stem}.png").read_bytes()).decode()
-        body.append(f'<figure id="{stem}"><img alt="{stem}.png" src="data:image/png;base64,'
-                    f'{data}"><figcaption>{html.escape(caption)} (<a href="{stem}.svg">'
-                    f"{stem}.svg</a>)</figcaption></figure>")
+    for name, caption in figs:  # plots.py names its files with render.stem
+        md += [f"![{md_text(caption)}]({name}.png)", "",
+               f"_{md_text(caption)}_ ([svg]({name}.svg))", ""]
+        data = base64.b64encode((out / f"{name}.png").read_bytes()).decode()
+        n = html_text(name)
+        body.append(f'<figure id="{n}"><img alt="{n}.png" src="data:image/png;base64,'
+                    f'{data}"><figcaption>{html_text(caption)} (<a href="{n}.svg">'
+                    f"{n}.svg</a>)</figcaption></figure>")
     write_text(out / "report.md", "\n".join(md))
     page = (f"<!doctype html><html><head><meta charset=utf-8><title>ermrl report</title>"
             f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")

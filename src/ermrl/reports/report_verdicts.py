@@ -4,7 +4,6 @@ LaTeX. The only sections of the report that say one row is ahead of another."""
 
 from __future__ import annotations
 
-import html
 from pathlib import Path
 from typing import Any
 
@@ -12,7 +11,17 @@ import pandas as pd
 
 from ermrl.core.config import RANDOM
 from ermrl.reports import pooled_verdicts, report, verdicts
-from ermrl.reports.render import html_table, write_csv, write_text
+from ermrl.reports.render import (
+    html_text,
+    latex_table,
+    markdown_table,
+    md_text,
+    stem,
+    table_section,
+    text_section,
+    write_csv,
+    write_text,
+)
 from ermrl.studies.analysis import Analysis
 
 Sections = list[dict[str, Any]]
@@ -30,13 +39,12 @@ def verdict_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: 
         write_csv(fam.rows, out / "verdicts.csv", index=False)
     shown = []
     for env, t in verdicts.shown(fam, report.label).items():
-        stem = "verdicts_" + env.lower().replace(":", "_").replace("/", "_")
-        write_text(out / f"{stem}.md", report.markdown(t) + "\n")
+        name = stem("verdicts_" + env.lower())
+        write_text(out / f"{name}.md", markdown_table(t) + "\n")
         title = f"Verdicts on {env}: the declared comparisons ({plan.metric})"
-        write_text(out / f"{stem}.tex", report.latex(t, title))
-        shown.append(dict(title=title, md=report.markdown(t), html=html_table(t)))
-    head = dict(title="The declared analysis", md=notes,
-                html=f"<p>{html.escape(notes)}</p>")
+        write_text(out / f"{name}.tex", latex_table(t, title))
+        shown.append(table_section(title, t))
+    head = text_section("The declared analysis", notes)
     return [head, *shown]
 
 
@@ -48,11 +56,11 @@ def pooled_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: P
     notes = " ".join(t.notes)
     title = "The pooled test (declared)"
     if t.rows.empty:
-        return [dict(title=title, md=notes, html=f"<p>{html.escape(notes)}</p>")]
+        return [text_section(title, notes)]
     write_csv(t.rows, out / "pooled.csv", index=False)
     w = pooled_verdicts.shown(t)
-    write_text(out / "pooled.md", report.markdown(w) + "\n\n" + notes + "\n")
-    write_text(out / "pooled.tex", report.latex(w, title))
-    return [dict(title=title, md=report.markdown(w) + "\n\n" + notes,
-                 html=html_table(w.map(lambda v: html.escape(str(v))))
-                 + f"<p>{html.escape(notes)}</p>")]
+    write_text(out / "pooled.md", markdown_table(w) + "\n\n" + md_text(notes) + "\n")
+    write_text(out / "pooled.tex", latex_table(w, title))
+    section = table_section(title, w)
+    return [dict(title=title, md=section["md"] + "\n\n" + md_text(notes),
+                 html=section["html"] + f"<p>{html_text(notes)}</p>")]

@@ -15,6 +15,7 @@ from typing import Any, Literal
 
 from ermrl.core import results
 from ermrl.core.config import RANDOM, RunConfig, to_dict
+from ermrl.core.damage import damage
 from ermrl.core.errors import ConfigError, RunDirError
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.grids import Grid, apply_settings, expand, load_grid
@@ -39,7 +40,7 @@ def plan(cfgs: list[RunConfig], redo_damaged: bool = False) -> Plan:
             results.check_run_dir(d, overwrite=False)  # refuses a non-empty non-run folder
             p.todo.append(cfg)
             continue
-        if (why := results.damage(d)) is not None:
+        if (why := damage(d)) is not None:
             if not redo_damaged:
                 raise RunDirError(f"'{d}' is damaged ({why}); pass --redo-damaged to run it "
                                   "again from the start, or move it away")
