@@ -74,7 +74,7 @@ BAD = [
     (["--bogus-flag", "1"], "Unrecognized options: --bogus-flag"),
     (["--replay", "erm"], "erm needs --explore an2n"),
     (["--gamma", "1.5"], "--gamma must be in [0, 1]"),
-    (["--n-step", "0"], "--n-step must be a positive integer, got 0"),
+    (["--n-step", "0"], "--n-step must be in [1, 100000], got 0"),
     (["--hidden-sizes", "0"], "--hidden-sizes needs one or more positive widths"),
     (["--eval-episodes", "0"], "--eval-episodes must be in [1, 10000], got 0"),
     (["--eval-episodes", str(10**12)], "--eval-episodes must be in [1, 10000]"),

@@ -213,7 +213,8 @@ def test_non_finite_training_stops_keeps_the_good_checkpoint_and_resumes(tmp_pat
     # The env counts its steps in an attribute that no checkpoint can see, so after the resume
     # from step 400 its huge rewards start 400 steps later: the run goes on from 400, then is
     # stopped again, its log holding each evaluation once.
-    again = subprocess.run([EXE, "resume", str(out)], capture_output=True, text=True, env=env)
+    again = subprocess.run([EXE, "resume", str(out), "--allow-import", "custom_env"],
+                           capture_output=True, text=True, env=env)  # the user's own env
     assert again.returncode == 3
     assert "at step 8" in again.stderr and "checkpoint (step 800) is kept" in again.stderr
     assert [row["step"] for row in results.read_csv(out / "eval.csv")] == ["0", "500"]

@@ -140,7 +140,7 @@ def test_sb3s_td3_and_ermrls_algorithms_train_on_n_step_buffers():
 
 @pytest.mark.parametrize("make, message", [
     (lambda: LinearReplayBuffer(10, OBS, ACT, n_steps=0),
-     "LinearReplayBuffer: n_steps must be a positive integer, got 0"),
+     "LinearReplayBuffer: n_steps must be in [1, 100000], got 0"),
     (lambda: LinearReplayBuffer(10, OBS, ACT, n_steps=3, gamma=1.5),
      "LinearReplayBuffer: gamma must be in [0, 1], got 1.5"),
     (lambda: LinearReplayBuffer(10, OBS, ACT, n_steps=2.5),

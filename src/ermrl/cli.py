@@ -131,13 +131,16 @@ class ResumeArgs:
     cpu: int | Literal["auto"] | None = None
     """Hold the resumed run to this core, or 'auto' (see train's --cpu; the result does not
     change)."""
+    allow_import: tuple[str, ...] = ()
+    """Modules that the run's 'module:Class' env may import (its code runs): a run folder's
+    config.json is not trusted, so nothing it names is imported without this."""
 
 
 def cmd_resume(args: Sequence[str]) -> int:
     a = parse(ResumeArgs, args, "ermrl resume")
     from ermrl.training.loop import resume
 
-    return _done(resume(a.run_dir, a.cpu))
+    return _done(resume(a.run_dir, a.cpu, a.allow_import))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -158,12 +161,15 @@ class EvaluateArgs:
     """With --video: at most this many seconds of film, at the env's frame rate."""
     size: int = 480
     """With --video: frame width and height in pixels (MuJoCo envs)."""
+    allow_import: tuple[str, ...] = ()
+    """Modules that the run's 'module:Class' env may import (see resume's --allow-import)."""
 
 
 def cmd_evaluate(args: Sequence[str]) -> int:
     from ermrl import load_policy
     from ermrl.core import results
     from ermrl.core.config import RANDOM
+    from ermrl.core.fields import EPISODE_STEPS
 
     a = parse(EvaluateArgs, args, "ermrl evaluate")
     episodes = a.episodes if a.episodes is not None else (1 if a.video else 10)
@@ -175,8 +181,18 @@ def cmd_evaluate(args: Sequence[str]) -> int:
         raise UsageError(f"--seconds must be positive and --size at least 16, got {a.seconds} "
                          f"and {a.size}")
     config = results.read_config(a.run_dir)["config"]
-    if config["algo"] == RANDOM:
+    if config.get("algo") == RANDOM:
         raise UsageError(f"'{a.run_dir}' is a random-policy run: it has no trained policy")
+    if not isinstance(config.get("env"), str) or not config["env"]:
+        raise UsageError(f"'{a.run_dir / results.CONFIG}' names no env; it cannot be evaluated")
+    from ermrl.training.envs import check_import
+
+    check_import(config["env"], a.allow_import, f"'{a.run_dir / results.CONFIG}'")
+    steps = config.get("max_episode_steps")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)
+                              or not EPISODE_STEPS.ok(steps)):
+        raise UsageError(f"'{a.run_dir / results.CONFIG}': max_episode_steps {steps!r} "
+                         f"{EPISODE_STEPS.needs}; the run cannot be evaluated")
     if a.video is not None:
         from ermrl.training import video
 
@@ -246,6 +262,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"ermrl {__version__}")
         return 0
     name, rest = argv[0], argv[1:]
+    from ermrl.core.importpath import drop_implicit_cwd
+
+    drop_implicit_cwd()
     if name in ("train", "resume", "evaluate", "sweep"):
         from ermrl.core.jitcache import compile_cache_defaults
         from ermrl.core.threads import single_thread_defaults

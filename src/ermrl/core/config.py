@@ -15,6 +15,8 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from ermrl.core.fields import (
     AT_LEAST_0,
+    EPISODE_STEPS,
+    N_STEP,
     POSITIVE,
     POSITIVE_NUMBER,
     SEED,
@@ -110,7 +112,7 @@ class RunConfig:
     """Adam learning rate of actor, critics and SAC temperature."""
     gamma: float = checked(0.99, UNIT)
     """Discount."""
-    n_step: int = checked(1, POSITIVE)
+    n_step: int = checked(1, N_STEP)
     """n-step returns: each stored transition sums up to this many rewards, cut at an episode's
     end (terminal or time limit), and bootstraps with gamma^n' (every replay; docs/replay.md).
     The paper's one-step transitions are n_step 1."""
@@ -121,7 +123,7 @@ class RunConfig:
     updates_per_step: int = checked(1, POSITIVE)
     """Updates at each such step, each on its own minibatch (SB3's gradient_steps; the
     update-to-data ratio is updates_per_step / update_every)."""
-    max_episode_steps: int | None = checked(None, POSITIVE)
+    max_episode_steps: int | None = checked(None, EPISODE_STEPS)
     """Override the env's time limit."""
 
     eval_every: int = checked(4000, POSITIVE)

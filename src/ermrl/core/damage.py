@@ -11,6 +11,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ermrl.core import reading
+from ermrl.core.errors import RunDirError
 from ermrl.core.results import CONFIG, EVAL, is_done
 
 
@@ -20,17 +22,24 @@ def damage(run_dir: Path) -> str | None:
     damage: a kill can leave one, and a resume cuts it."""
     d = Path(run_dir)
     try:
-        info = json.loads((d / CONFIG).read_text())
+        info = json.loads(reading.read_text(d / CONFIG))
         if not isinstance(info, dict) or not isinstance(info.get("config"), dict) \
                 or "algo" not in info["config"] or "env" not in info["config"]:
             return f"{CONFIG} holds no run config"
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+    except RunDirError:
+        return f"{CONFIG} is not a plain file of at most {reading.JSON_LIMIT // 2**20} MiB"
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
         return f"{CONFIG} cannot be read ({type(e).__name__}: {str(e)[:60]})"
     if (why := _field_damage(info)) is not None:
         return why
     done, path = is_done(d), d / EVAL
-    if not path.is_file():
+    size = reading.regular_size(path)
+    if size is None and (path.exists() or path.is_symlink()):
+        return f"{EVAL} is not a plain file"
+    if size is None:
         return f"DONE but no {EVAL}" if done else None
+    if size > reading.CSV_LIMIT:
+        return f"{EVAL} is larger than {reading.CSV_LIMIT // 2**20} MiB"
     return _eval_damage(path, done)
 
 

@@ -44,3 +44,7 @@ AT_LEAST_0, UNIT = at_least(0), within(0, 1)
 SEED = Check(lambda v: 0 <= v < 2**63, "must be in [0, 2**63 - 1]")  # JAX takes a C long
 WIDTHS = Check(lambda v: len(v) > 0 and all(h > 0 for h in v), "needs one or more positive widths")
 STEPS = Check(lambda v: all(s >= 0 for s in v), "needs steps >= 0")
+# Bounds that keep the work finite: an n-step window folds n rewards per stored step (a window
+# longer than every episode changes nothing), and an evaluation plays whole episodes.
+N_STEP = Check(lambda v: 1 <= v <= 100_000, "must be in [1, 100000]")
+EPISODE_STEPS = Check(lambda v: 1 <= v <= 10_000_000, "must be in [1, 10000000]")

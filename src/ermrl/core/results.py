@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from ermrl.core import reading
 from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import SETTINGS_GROUPS, from_dict, to_dict
 from ermrl.core.errors import RunDirError
@@ -207,8 +208,8 @@ def read_csv(path: Path) -> list[dict[str, str]]:
 
 def read_json(path: Path) -> Any:
     try:
-        return json.loads(Path(path).read_text())
-    except json.JSONDecodeError as e:
+        return json.loads(reading.read_text(Path(path)))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise RunDirError(f"'{path}' is corrupt ({e}); delete it or restore it") from None
 
 
@@ -229,8 +230,8 @@ def read_config(run_dir: Path) -> dict[str, Any]:
     if not path.is_file():
         raise RunDirError(f"'{run_dir}' is not an ermrl run folder (no {CONFIG})")
     try:
-        info = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        info = json.loads(reading.read_text(path))
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as e:
         raise RunDirError(f"'{path}' is corrupt ({e}); the run cannot be read") from None
     if not isinstance(info, dict) or not isinstance(info.get("config"), dict):
         raise RunDirError(f"'{path}' holds no run config; the run cannot be read")

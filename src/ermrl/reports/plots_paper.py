@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ermrl.core import results
+from ermrl.core import reading, results
 from ermrl.reports.plots import Figure, plt, save
 from ermrl.reports.render import stem
 
@@ -44,7 +44,8 @@ def state_drift(runs: pd.DataFrame, out: Path, per_stage: int = 100) -> list[Fig
     for _, g in done.groupby("env"):
         for path in g.path:
             stages = sorted((p for p in Path(path, results.STATES).glob("step_*.npz")
-                             if p.stem[5:].isdigit()),  # step_x.npz is nobody's stage
+                             if p.stem[5:].isdigit()  # step_x.npz is nobody's stage
+                             and reading.regular_size(p) is not None),
                             key=lambda p: int(p.stem[5:]))
             if len(stages) >= 2:
                 figs.append(_drift_figure(Path(path), stages[0], stages[-1], out, per_stage))

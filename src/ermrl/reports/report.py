@@ -16,7 +16,7 @@ import numpy as np
 import pandas as pd
 import tyro
 
-from ermrl.core import results
+from ermrl.core import reading, results
 from ermrl.core.config import LEARNERS, RANDOM, VARIANTS
 from ermrl.core.damage import damage
 from ermrl.core.errors import RunDirError
@@ -140,9 +140,11 @@ def planned_seeds(runs: pd.DataFrame) -> dict[tuple[str, str, str], tuple[int, .
 
 def _read_eval(path: Path) -> pd.DataFrame:
     """An eval.csv without the partial last row a killed, unfinished run may have left."""
-    if not path.is_file():
+    if not 0 < (reading.regular_size(path) or 0) <= reading.CSV_LIMIT:
         return pd.DataFrame()
     ev = pd.read_csv(path, on_bad_lines="skip")
+    if not {"step", "mean_return"} <= set(ev.columns):
+        return pd.DataFrame()
     ev = ev[pd.to_numeric(ev["step"], errors="coerce").notna()]
     return ev.astype({"step": int, "mean_return": float})
 
@@ -243,11 +245,14 @@ def read_train(run: Path, warn: bool = False) -> pd.DataFrame | None:
     """A run's train.csv, or None where it is missing or cannot be read (then, with `warn`, one
     line on stderr: the figures and the key table leave that run out, nothing else needs it)."""
     path = run / results.TRAIN
-    if not path.is_file():
+    size = reading.regular_size(path)
+    if size is None:  # missing, or a FIFO or a device: nothing to read
         return None
     try:
+        if size > reading.CSV_LIMIT:
+            raise ValueError(f"larger than {reading.CSV_LIMIT // 2**20} MiB")
         t = pd.read_csv(path)
-    except (pd.errors.EmptyDataError, pd.errors.ParserError, UnicodeDecodeError) as e:
+    except (ValueError, UnicodeDecodeError) as e:  # pandas' EmptyData and Parser errors too
         why = str(e).splitlines()[0] if str(e) else type(e).__name__
     else:
         if "step" in t.columns:

@@ -114,6 +114,7 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
     where ffmpeg is missing; a row that cannot be filmed gets a note instead."""
     from ermrl.core.errors import ErmrlError
     from ermrl.training import video
+    from ermrl.training.envs import imported_module
     from ermrl.training.policy import NumpyPolicy
 
     try:
@@ -128,6 +129,10 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
         name = stem(f"video_{lab}_{env}".lower().replace("+", "_"))
         what = f"{lab} on {env}: {best['name']} (final return {best['final']:.1f})"
         try:
+            if (module := imported_module(env)) is not None:  # a folder's code: never imported
+                raise ConfigError(f"its env would import the module {module!r}; ermrl report "
+                                  f"never imports: film it with 'ermrl evaluate {best.path} "
+                                  f"--video FILE --allow-import {module}'")
             config = results.read_config(Path(best.path))["config"]
             images, fps = video.frames(env, NumpyPolicy.load(Path(best.path)), 1, seconds, 1000,
                                        config.get("max_episode_steps"), size=320)

@@ -34,8 +34,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ermrl.core import reading
 from ermrl.core.config import RANDOM
-from ermrl.core.errors import ConfigError
+from ermrl.core.errors import ConfigError, RunDirError
 
 FILE = "analysis.json"
 DEFAULT_METRIC = "last:5"
@@ -195,8 +196,8 @@ def check(out: Path, analysis: Analysis) -> None:
     if not path.is_file():
         return
     try:
-        old = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError):
+        old = json.loads(reading.read_text(path))
+    except (OSError, ValueError, RecursionError, ConfigError):
         return  # unreadable: written anew
     if old != analysis.to_json() and isinstance(old, dict) and old.get("declared") != "none":
         raise ConfigError(f"'{path}' declares another analysis than this grid's; the plan of "
@@ -212,13 +213,20 @@ def write(out: Path, analysis: Analysis) -> None:
     write_json_atomic(out / FILE, analysis.to_json())
 
 
+def _text(path: Path, where: str) -> str:
+    """The file's text: a plain file of bounded size (a results folder may be anyone's)."""
+    try:
+        return reading.read_text(path)
+    except OSError as e:
+        raise ConfigError(f"--analysis {where} cannot be read ({e.strerror})") from None
+    except (RunDirError, UnicodeDecodeError) as e:
+        raise ConfigError(f"--analysis {where} cannot be read ({e})") from None
+
+
 def read(path: Path) -> Analysis:
     """analysis.json (or a grid file's [analysis] table, for `ermrl report --analysis`)."""
     where = f"'{path}'"
-    try:
-        text = path.read_text()
-    except OSError as e:
-        raise ConfigError(f"--analysis {where} cannot be read ({e.strerror})") from None
+    text = _text(path, where)
     if path.suffix == ".toml":
         import tomllib
 

@@ -58,6 +58,8 @@ def load_grid(preset: str | None, file: Path | None) -> Grid:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{where} is not valid TOML: {e}") from None
+    except RecursionError:
+        raise ConfigError(f"{where} nests its arrays or tables too deep to read") from None
     return parse_grid(raw, where)
 
 
@@ -104,11 +106,15 @@ def apply_settings(grid: Grid, settings: list[str]) -> Grid:
     for item in settings:
         key, sep, value = item.partition("=")
         if not sep or not key.strip():
-            raise ConfigError(f"--set needs KEY=VALUE, got '{item}'")
+            raise ConfigError(f"--set needs KEY=VALUE, got '{item[:80]}'")
+        if len(key) > 200 or key.count(".") > 3:  # the deepest setting is group.field
+            raise ConfigError(f"--set key '{key[:80]}' is no setting (a name, or group.name)")
         try:
             parsed = tomllib.loads(f"v = {value}")["v"]
         except tomllib.TOMLDecodeError:
             parsed = value
+        except RecursionError:
+            raise ConfigError(f"--set {key}: the value nests too deep to read") from None
         *heads, last = key.strip().replace("-", "_").split(".")
         node = overrides
         for h in heads:
@@ -136,8 +142,21 @@ def _merge(base: dict[str, Any], over: dict[str, Any], where: str, path: str = "
     return out
 
 
-def expand(grid: Grid, out: Path) -> list[RunConfig]:
-    """One config per run, seed-major (every variant of seed 0 first), random runs first."""
+MAX_RUNS = 10_000  # a sweep's default ceiling: the paper's grid is 140
+
+
+def count_runs(grid: Grid) -> int:
+    """How many runs the grid expands to, without expanding it."""
+    per_seed_env = len(grid.algos) * len(grid.variants) + (1 if grid.random else 0)
+    return len(grid.seeds) * len(grid.envs) * per_seed_env
+
+
+def expand(grid: Grid, out: Path, max_runs: int = MAX_RUNS) -> list[RunConfig]:
+    """One config per run, seed-major (every variant of seed 0 first), random runs first; a
+    grid of more than max_runs runs is refused before any is made."""
+    if (n := count_runs(grid)) > max_runs:
+        raise ConfigError(f"the grid expands to {n:,} runs, more than --max-runs {max_runs:,}; "
+                          "give fewer seeds, envs, algos or variants, or raise --max-runs")
     if forbidden := sorted({*IDENTITY, "replay", "explore"} & set(grid.overrides)):
         raise ConfigError(f"the grid's overrides may not set {', '.join(forbidden)}: "
                           "use algos, envs, seeds and variants")

@@ -88,7 +88,8 @@ class SweepArgs:
     set: tuple[str, ...] = ()
     """Extra overrides KEY=VALUE for every run, e.g. --set total_steps=20000 an2n.gate=threshold;
     repeating the flag adds more."""
-    workers: int = os.cpu_count() or 1
+    workers: int = (len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                    else os.cpu_count() or 1)
     """Runs at a time (local backend); each run is held to a core of its own (--pin-cores)."""
     pin_cores: bool = True
     """Local backend: hold worker k to core k mod (the cores this process may use, those other
@@ -102,6 +103,12 @@ class SweepArgs:
     dry_run: bool = False
     """List the runs and what would happen to each (or that a sweep running in the folder has
     it now), and exit."""
+    max_runs: int = 10_000
+    """Refuse a grid of more runs than this before making any (a typo in seeds = [0, ...] can
+    ask for millions)."""
+    oversubscribe: bool = False
+    """Local backend: allow more --workers than the cores this process may use (each run is
+    slower, none faster)."""
     redo_damaged: bool = False
     """Run damaged run folders (unreadable config.json, garbled eval.csv, DONE without
     evaluations) again from the start instead of refusing the sweep."""
@@ -114,11 +121,17 @@ def run_sweep(args: SweepArgs) -> int:
         raise ConfigError(f"--workers must be a positive integer, got {args.workers}")
     if args.retries < 0:
         raise ConfigError(f"--retries must be >= 0, got {args.retries}")
+    if args.max_runs < 1:
+        raise ConfigError(f"--max-runs must be a positive integer, got {args.max_runs}")
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    if args.backend == "local" and args.workers > (cores or 1) and not args.oversubscribe:
+        raise ConfigError(f"--workers {args.workers} is more than the {cores} cores this process "
+                          "may use; give at most that many, or pass --oversubscribe")
     grid = apply_settings(load_grid(args.preset, args.file), list(args.set))
     out = args.out or Path("runs") / (args.preset or Path(str(args.file)).stem)
     if out.exists() and not out.is_dir():
         raise RunDirError(f"--out '{out}' is a file; give a folder for the sweep")
-    cfgs = expand(grid, out)
+    cfgs = expand(grid, out, args.max_runs)
     p = plan(cfgs, args.redo_damaged)
     analysis_.check(out, grid.analysis)
     _print_plan(out, cfgs, p, args)
@@ -166,7 +179,8 @@ def _execute(args: SweepArgs, out: Path, grid: Grid, cfgs: list[RunConfig], p: P
             outcomes = execute_ray(p.todo, out, args.workers, args.address, args.retries, done,
                                    retry, tick)
         else:
-            outcomes = execute_local(p.todo, out, args.workers, args.retries, done, retry, tick,
+            workers = min(args.workers, max(1, len(p.todo)))  # never more than the runs
+            outcomes = execute_local(p.todo, out, workers, args.retries, done, retry, tick,
                                      args.pin_cores)
     finally:
         signal.signal(signal.SIGTERM, old_term)

@@ -18,6 +18,9 @@ from ermrl.core.errors import ErmrlError
 
 
 def main(argv: list[str]) -> int:
+    from ermrl.core.importpath import drop_implicit_cwd
+
+    drop_implicit_cwd()  # before anything imports a grid's env
     from ermrl.core import results
     from ermrl.core.config import from_dict
     from ermrl.training import checkpoint
@@ -31,7 +34,10 @@ def main(argv: list[str]) -> int:
         if results.is_done(d):
             return 0
         if (d / checkpoint.FILENAME).is_file():
-            resume(d)  # an earlier attempt got this far: continue exactly from there
+            # an earlier attempt got this far: continue exactly from there. The env is the
+            # sweep's own (its grid, named by the user; plan() checked the folder holds it).
+            module = cfg.env.partition(":")[0] if ":" in cfg.env else None
+            resume(d, allow_import=(module,) if module else ())
         else:  # new, or an earlier attempt died before its first checkpoint
             run(dataclasses.replace(cfg, overwrite=(d / results.CONFIG).is_file()))
     except ErmrlError as e:

@@ -1,7 +1,9 @@
 """Make gymnasium envs for continuous control, with actions in [-1, 1] and MuJoCo kept quiet.
 
 Accepted ids: a registered id ("Hopper-v5"), "module:EnvId" (importing the module registers it) and
-"module:Class" (a gymnasium.Env subclass, built with no arguments).
+"module:Class" (a gymnasium.Env subclass, built with no arguments). Importing a module runs its
+code: an id read from a run folder (resume, evaluate) is imported only on the user's word
+(`check_import`, the commands' --allow-import), never by the report.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import logging
 import gymnasium as gym
 import numpy as np
 
-from ermrl.core.errors import EnvError
+from ermrl.core.errors import ConfigError, EnvError
 
 log = logging.getLogger("ermrl.mujoco")
 
@@ -28,6 +30,21 @@ def _quiet_mujoco() -> None:
     except ImportError:
         return
     mujoco.set_mju_user_warning(lambda msg: log.debug("mujoco: %s", msg))
+
+
+def imported_module(env_id: str) -> str | None:
+    """The module a 'module:Name' id imports; None for a registered id."""
+    return env_id.partition(":")[0] if ":" in env_id else None
+
+
+def check_import(env_id: str, allowed: tuple[str, ...], where: str) -> None:
+    """An env id from a file ermrl did not just write (a run folder's config.json) names code to
+    import: refuse unless the user allowed that module for this command (--allow-import)."""
+    module = imported_module(env_id)
+    if module is not None and module not in allowed:
+        raise ConfigError(f"{where} names the env {env_id!r}, which would import the module "
+                          f"{module!r} and run its code; ermrl imports a run folder's code only "
+                          f"on your word: add --allow-import {module} if you trust it")
 
 
 def _resolve(env_id: str, render_mode: str | None = None) -> gym.Env | str:

@@ -27,7 +27,7 @@ from ermrl.core.threads import held_core
 from ermrl.core.types import Explorer, Replay
 from ermrl.training import checkpoint, memory
 from ermrl.training.engine import Engine
-from ermrl.training.envs import action_bounds, env_dims, make_env
+from ermrl.training.envs import action_bounds, check_import, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
 from ermrl.training.logwindow import LogWindow
 from ermrl.training.policy import FILENAME, save_policy
@@ -205,10 +205,13 @@ def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
         return _run(Run(cfg, resume, **parts))
 
 
-def resume(run_dir: Path, cpu: int | str | None = None) -> Path:
+def resume(run_dir: Path, cpu: int | str | None = None,
+           allow_import: tuple[str, ...] = ()) -> Path:
     """Continue a stopped or killed run from its last checkpoint (`ermrl resume`), optionally
-    held to another core than it had."""
-    cfg = checkpoint.config_of(Path(run_dir))
+    held to another core than it had. A 'module:Class' env in the folder's config.json is
+    imported only if `allow_import` names its module: the folder may be anyone's."""
+    cfg = checkpoint.config_of(Path(run_dir))  # the folder's own fields first, then the import
+    check_import(cfg.env, allow_import, f"'{Path(run_dir) / results.CONFIG}'")
     return run(dataclasses.replace(cfg, cpu=cpu) if cpu is not None else cfg, resume=True)
 
 
