@@ -103,3 +103,24 @@ def test_more_workers_than_cores_needs_to_be_asked_for(tmp_path):
     r = ermrl("sweep", "--file", str(grid), "--out", str(tmp_path / "o"), "--workers", "10000",
               "--oversubscribe", "--dry-run")
     assert r.returncode == 0, r.stderr
+
+
+@pytest.mark.parametrize("env", ["Hopper\0-v5", "x" * 300, "two\nlines"])
+def test_an_env_id_no_file_system_takes_is_refused_before_anything_is_written(tmp_path, env):
+    # before: a NUL failed after sweep.json was written, 300 characters as rc 4 "File name too
+    # long"; now the grid is refused before anything is made
+    out = tmp_path / "o"
+    with pytest.raises(ConfigError, match="env must be 1-200 printable characters"):
+        expand(parse_grid({"algos": ["td3"], "envs": [env]}), out)
+    if "\0" not in env:  # the command line cannot carry a NUL
+        r = ermrl("train", "--algo", "td3", "--env", env, "--out", str(out))
+        assert r.returncode == 2 and "--env must be 1-200 printable characters" in r.stderr
+    assert not out.exists()
+
+
+def test_a_tampered_sweep_manifest_is_one_line(tmp_path):
+    fake_run(tmp_path, "td3", "base", "Hopper-v5", 0, [0.0, 1.0])
+    (tmp_path / "sweep.json").write_text('{"format": 1, "runs": {"x": {"algo": 5}}}')
+    r = ermrl("report", str(tmp_path), "--reps", "100")
+    assert r.returncode == 2 and "is not a sweep's manifest (its entry for 'x'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "report").exists()

@@ -15,6 +15,7 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 from ermrl.core.fields import (
     AT_LEAST_0,
+    ENV_ID,
     EPISODE_STEPS,
     N_STEP,
     POSITIVE,
@@ -77,7 +78,7 @@ class RunConfig:
 
     algo: Algo = "td3"
     """Learning algorithm; 'random' evaluates the uniform random policy (the paper's Random row)."""
-    env: str = "HalfCheetah-v5"
+    env: str = checked("HalfCheetah-v5", ENV_ID)
     """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
     total_steps: int = checked(1_000_000, POSITIVE)
     """Environment steps T, warm-up included."""

@@ -43,6 +43,21 @@ def damage(run_dir: Path) -> str | None:
     return _eval_damage(path, done)
 
 
+def manifest_damage(raw: Any) -> str | None:
+    """Why a sweep's manifest (sweep.json) cannot be read as one: the report takes the runs it
+    lists, with their algorithm, variant, env and seed, from there."""
+    runs = raw.get("runs") if isinstance(raw, dict) else None
+    if not isinstance(runs, dict):
+        return "it lists no runs"
+    for name, m in runs.items():
+        if not (isinstance(m, dict) and all(isinstance(m.get(k), str) for k in
+                                            ("algo", "variant", "env"))
+                and all(isinstance(m.get(k), int) and not isinstance(m.get(k), bool)
+                        for k in ("seed", "total_steps"))):
+            return f"its entry for {name[:60]!r} is not a run's"
+    return None
+
+
 def _field_damage(info: dict[str, Any]) -> str | None:
     """The fields a report reads from config.json, by type and range: a folder someone else
     made may hold anything there."""

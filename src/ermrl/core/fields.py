@@ -46,5 +46,7 @@ WIDTHS = Check(lambda v: len(v) > 0 and all(h > 0 for h in v), "needs one or mor
 STEPS = Check(lambda v: all(s >= 0 for s in v), "needs steps >= 0")
 # Bounds that keep the work finite: an n-step window folds n rewards per stored step (a window
 # longer than every episode changes nothing), and an evaluation plays whole episodes.
+ENV_ID = Check(lambda v: 0 < len(v) <= 200 and v.isprintable(),
+               "must be 1-200 printable characters (a gymnasium id or module:Class)")
 N_STEP = Check(lambda v: 1 <= v <= 100_000, "must be in [1, 100000]")
 EPISODE_STEPS = Check(lambda v: 1 <= v <= 10_000_000, "must be in [1, 10000000]")

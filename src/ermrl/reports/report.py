@@ -18,7 +18,7 @@ import tyro
 
 from ermrl.core import reading, results
 from ermrl.core.config import LEARNERS, RANDOM, VARIANTS
-from ermrl.core.damage import damage
+from ermrl.core.damage import damage, manifest_damage
 from ermrl.core.errors import RunDirError
 from ermrl.core.provenance import code_id, cpu_features
 from ermrl.reports.render import Strong
@@ -78,8 +78,11 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     if not root.is_dir():
         raise RunDirError(f"'{root}' is not a folder of runs")
     runs, evals = [], []
-    manifest = (results.read_json(root / results.MANIFEST)["runs"]
-                if (root / results.MANIFEST).is_file() else {})
+    raw = results.read_json(root / results.MANIFEST) if (root / results.MANIFEST).is_file() else {}
+    if raw and (why := manifest_damage(raw)) is not None:
+        raise RunDirError(f"'{root / results.MANIFEST}' is not a sweep's manifest ({why}); "
+                          "move it away to report the folder's runs without it")
+    manifest = raw["runs"] if raw else {}
     for d in find_runs(root):
         if (why := damage(d)) is not None:  # what it was, where the sweep's manifest says
             m = manifest.get(d.name, dict(algo="?", variant="?", env="?", seed=-1, total_steps=0))
