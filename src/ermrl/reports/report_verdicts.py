@@ -10,18 +10,7 @@ from typing import Any
 import pandas as pd
 
 from ermrl.core.config import RANDOM
-from ermrl.reports import pooled_verdicts, report, verdicts
-from ermrl.reports.render import (
-    html_text,
-    latex_table,
-    markdown_table,
-    md_text,
-    stem,
-    table_section,
-    text_section,
-    write_csv,
-    write_text,
-)
+from ermrl.reports import pooled_verdicts, render, report, verdicts
 from ermrl.studies.analysis import Analysis
 
 Sections = list[dict[str, Any]]
@@ -36,15 +25,15 @@ def verdict_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: 
     fam = verdicts.family(sc, evals, plan, extra, seed, planned)
     notes = " ".join(fam.notes)
     if not fam.rows.empty:
-        write_csv(fam.rows, out / "verdicts.csv", index=False)
+        render.write_csv(fam.rows, out / "verdicts.csv", index=False)
     shown = []
     for env, t in verdicts.shown(fam, report.label).items():
-        name = stem("verdicts_" + env.lower())
-        write_text(out / f"{name}.md", markdown_table(t) + "\n")
+        name = render.stem("verdicts_" + env.lower())
+        render.write_text(out / f"{name}.md", render.markdown_table(t) + "\n")
         title = f"Verdicts on {env}: the declared comparisons ({plan.metric})"
-        write_text(out / f"{name}.tex", latex_table(t, title))
-        shown.append(table_section(title, t))
-    head = text_section("The declared analysis", notes)
+        render.write_text(out / f"{name}.tex", render.latex_table(t, title))
+        shown.append(render.table_section(title, t))
+    head = render.text_section("The declared analysis", notes)
     return [head, *shown]
 
 
@@ -56,11 +45,12 @@ def pooled_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: P
     notes = " ".join(t.notes)
     title = "The pooled test (declared)"
     if t.rows.empty:
-        return [text_section(title, notes)]
-    write_csv(t.rows, out / "pooled.csv", index=False)
+        return [render.text_section(title, notes)]
+    render.write_csv(t.rows, out / "pooled.csv", index=False)
     w = pooled_verdicts.shown(t)
-    write_text(out / "pooled.md", markdown_table(w) + "\n\n" + md_text(notes) + "\n")
-    write_text(out / "pooled.tex", latex_table(w, title))
-    section = table_section(title, w)
-    return [dict(title=title, md=section["md"] + "\n\n" + md_text(notes),
-                 html=section["html"] + f"<p>{html_text(notes)}</p>")]
+    body = render.markdown_table(w) + "\n\n" + render.md_text(notes)
+    render.write_text(out / "pooled.md", body + "\n")
+    render.write_text(out / "pooled.tex", render.latex_table(w, title))
+    section = render.table_section(title, w)
+    return [dict(title=title, md=section["md"] + "\n\n" + render.md_text(notes),
+                 html=section["html"] + f"<p>{render.html_text(notes)}</p>")]
