@@ -345,6 +345,12 @@ def test_a_declared_pooled_test_waits_for_its_runs_then_is_written(tmp_path):
             fake_run(root, "td3", "erm", env, s, [0.0, 20.0 + s], done=(env, s) != ("Swimmer-v5", 2))
     analysis.write(root, Analysis("final", (("erm", "base"),), declared="before",
                                   pooled=Pooled(("erm", "base"), 0.05, ("env",))))
+    make_report(ReportArgs(runs_dir=root, out=tmp_path / "r0", reps=200))  # no sweep.json
+    assert "Not computed: the folder has no sweep manifest" in (
+        tmp_path / "r0" / "report.md").read_text()
+    (root / "sweep.json").write_text(json.dumps({"format": 1, "runs": {
+        f"td3-{v}-{e}-s{s}": dict(algo="td3", variant=v, env=e, seed=s, total_steps=300)
+        for e in ("Hopper-v5", "Swimmer-v5") for s in range(3) for v in ("base", "erm")}}))
     make_report(ReportArgs(runs_dir=root, out=tmp_path / "r1", reps=200))
     md = (tmp_path / "r1" / "report.md").read_text()
     assert "## The pooled test (declared)" in md and "Not computed yet" in md

@@ -105,6 +105,22 @@ def test_van_elteren_by_hand():
     assert p == pytest.approx(2 * stats.norm.sf(z))
 
 
+def test_paired_sign_flips_by_hand():
+    # One cell, two seeds: runs (3, 1) and (2, 0), all four of sd sqrt(5/3): pair differences
+    # 1 and 2 over s; the four sign combinations give |T| = 1.5, 0.5, 0.5, 1.5 (over s): 2 of 4
+    # are as extreme as the observed 1.5.
+    p, exact = pooled.paired_p([(np.array([1.0, 2.0]), np.array([0.0, 0.0]))])
+    assert exact and p == pytest.approx(2 / 4)
+    cells = [(np.array([3.0, 2.0]), np.array([1.0, 0.0]))] * 2  # equal differences: 2 of 16
+    assert pooled.paired_p(cells)[0] == pytest.approx(2 / 16)
+    rng = np.random.default_rng(6)
+    cells = [(rng.normal(0.5, 1, 5), rng.normal(0, 1, 5)) for _ in range(4)]  # 2**20 signs
+    exact_p = pooled.paired_p(cells, max_exact=2**20)[0]
+    assert abs(pooled.paired_p(cells)[0] - exact_p) < 0.01
+    with pytest.raises(ValueError, match="same seeds"):
+        pooled.paired_p([(np.ones(3), np.ones(2))])
+
+
 def test_interval_brackets_the_estimate_and_moves_with_it():
     rng = np.random.default_rng(5)
     cells = [(rng.normal(1, 1, 5), rng.normal(0, 1, 5)) for _ in range(12)]
@@ -191,9 +207,16 @@ def test_the_report_waits_for_every_planned_run():
     assert rows.loc["SAC", "p"] == pytest.approx(2 / 400) and rows.loc["SAC", "exact"]
     assert rows.loc["SAC", "p_holm"] == pytest.approx(4 / 400)
     assert rows.loc["without TD3 on A-v0", "cells"] == 3
-    assert "Van Elteren" in t.notes[1]
+    assert "Van Elteren" in t.notes[1] and "Paired sign-flip test" in t.notes[2]
     shown = pooled_verdicts.shown(t)
     assert shown.loc["all cells", "p (Holm)"] == "–" and shown.loc["SAC", "p (Holm)"] == "0.0100"
+    # gatekeeping: where the primary does not reject, no secondary row is read
+    flat = {(a, e, v): [1.0, 5.0, 3.0] for a, e, v in values}
+    t = pooled_verdicts.pooled_family(*_table(flat), _plan(by=("algo",)), planned)
+    assert t.rows.verdict.iloc[0] == "not distinguishable"
+    assert set(t.rows.verdict.iloc[1:]) == {"not read: the primary test is not distinguishable"}
+    t = pooled_verdicts.pooled_family(sc, ev, _plan(), planned, manifest=False)
+    assert t.rows.empty and "no sweep manifest" in t.notes[1]
 
 
 def test_the_verdict_words():

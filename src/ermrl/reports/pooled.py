@@ -16,8 +16,11 @@ The test is stratified: arm labels are exchanged only within a cell, every split
 equally likely, cells independent. Two-sided p: the share of relabellings whose |T| is at least
 the observed one; exact (every combination of every cell's splits) when there are at most
 MAX_EXACT combinations, else DRAWS random ones with a fixed seed, p = (1 + count) / (DRAWS + 1).
-It tests the sharp null "the label changes no run in any cell"; rejecting it says the cells'
-average standardised difference is not zero, not that every cell moves the same way.
+Its null is that within each cell the runs of both arms are exchangeable (one distribution);
+rejecting it says the arms differ in at least one cell, and T's sign gives the direction of the
+cells' average standardised difference, not that every cell moves the same way. The runs are
+taken as independent; where the two arms of a seed share their initial networks and env seeds,
+`paired_p` (sign flips within each seed's pair) is the check that uses the pairing.
 
 Beside it: the estimate T with a 95% stratified-bootstrap percentile interval (each arm of each
 cell resampled with replacement, s_c recomputed), and van Elteren's stratified rank-sum test (each
@@ -29,6 +32,7 @@ against hand-worked cases, a null simulation and a planted effect. No JAX.
 from __future__ import annotations
 
 import functools
+import itertools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -120,6 +124,28 @@ def interval(cells: Sequence[Cell], reps: int = BOOT, seed: int = 0,
     return float(lo), float(hi)
 
 
+def paired_p(cells: Sequence[Cell], draws: int = DRAWS, seed: int = 0,
+             max_exact: int = MAX_EXACT) -> tuple[float, bool]:
+    """The two-sided sign-flip p of T where X's and Y's runs pair by seed (x[i] and y[i] share
+    their initial networks and env seeds): within each pair the arms swap or not, each with
+    probability 1/2, independently; s_c is unchanged by a swap. Exact over every combination of
+    signs when there are at most max_exact, else `draws` random ones."""
+    cells = [(np.asarray(x, float), np.asarray(y, float)) for x, y in cells]
+    if not cells or any(len(x) != len(y) or len(x) < 1 for x, y in cells):
+        raise ValueError("every cell needs the same seeds on both arms")
+    diffs = [np.zeros(len(x)) if (s := _scale(x, y)) == 0 else (x - y) / s for x, y in cells]
+    obs = abs(float(np.mean([d.mean() for d in diffs])))
+    tol = 1e-9 * (1.0 + obs)
+    n = sum(len(d) for d in diffs)
+    weights = np.concatenate([d / len(d) for d in diffs]) / len(cells)  # T = weights @ signs
+    if 2**n <= max_exact:
+        signs = np.array(list(itertools.product((1.0, -1.0), repeat=n)))
+        return float(np.mean(np.abs(signs @ weights) >= obs - tol)), True
+    signs = np.random.default_rng(seed).choice((1.0, -1.0), size=(draws, n))
+    count = int(np.sum(np.abs(signs @ weights) >= obs - tol))
+    return (count + 1) / (draws + 1), False
+
+
 def van_elteren(cells: Sequence[Cell]) -> tuple[float, float]:
     """Van Elteren's stratified rank-sum test: (z, two-sided p). Each cell's rank sum of X among
     its N_c runs (ties get the mean rank), weighted by 1 / (N_c + 1); the variance corrected for
@@ -152,14 +178,18 @@ class Result:
     exact: bool
     z_rank: float
     p_rank: float
+    p_paired: float | None  # None where the arms' seeds do not pair
 
 
-def test(cells: Sequence[Cell], draws: int = DRAWS, seed: int = 0, reps: int = BOOT) -> Result:
-    """The pooled test over the cells, its estimate and interval, and van Elteren's check."""
+def test(cells: Sequence[Cell], draws: int = DRAWS, seed: int = 0, reps: int = BOOT,
+         paired: bool = False) -> Result:
+    """The pooled test over the cells, its estimate and interval, van Elteren's check and, with
+    `paired` (each cell's arms in the same seed order), the sign-flip check."""
     p, exact = pooled_p(cells, draws, seed)
     lo, hi = interval(cells, reps, seed)
     z, pr = van_elteren(cells)
-    return Result(len(cells), statistic(cells), lo, hi, p, exact, z, pr)
+    pp = paired_p(cells, draws, seed)[0] if paired else None
+    return Result(len(cells), statistic(cells), lo, hi, p, exact, z, pr, pp)
 
 
 def family_p(groups: Sequence[Sequence[Cell]], draws: int = DRAWS, seed: int = 0) -> np.ndarray:

@@ -51,9 +51,11 @@ Values = dict[tuple[str, str, str], dict[int, float]]  # (algo, env, variant) ->
 
 
 def pooled_family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis, planned: Planned,
-                  seed: int = 0, subset: bool = False) -> PooledTable:
-    """The pooled table, or why it is not computed: a run of its cells not finished, or
-    `subset` (the report's --seeds), as the plan's one test uses every planned seed."""
+                  seed: int = 0, subset: bool = False, manifest: bool = True) -> PooledTable:
+    """The pooled table, or why it is not computed: a run of its cells not finished, `subset`
+    (the report's --seeds), as the plan's one test uses every planned seed, or no `manifest`
+    (sweep.json), without which the planned runs are unknown and the finished ones would stand
+    for them."""
     spec = analysis.pooled
     assert spec is not None
     x, y = spec.compare
@@ -69,23 +71,52 @@ def pooled_family(sc: pd.DataFrame, evals: pd.DataFrame, analysis: Analysis, pla
             "deviation of all its runs, averaged with equal weights; a stratified permutation "
             "test (labels exchanged within a cell only), two-sided, alpha "
             f"{spec.alpha:g}.")
+    if not manifest:
+        return PooledTable(pd.DataFrame(), [head, (
+            "Not computed: the folder has no sweep manifest (sweep.json), so the runs the plan "
+            "asked for are unknown; the declared test is taken only over a sweep's planned runs.")])
     if (why := _waiting(cells, got, want, subset)) is not None:
         return PooledTable(pd.DataFrame(), [head, why])
     rows, primary = _judged(cells, got, want, analysis, seed)
-    agree = (primary.p < spec.alpha) == (primary.p_rank < spec.alpha)
-    notes = [head, (
-        f"Van Elteren's stratified rank-sum test over the same cells (a declared sensitivity "
-        f"check, ranks only): z = {primary.z_rank:.2f}, p = {primary.p_rank:.4f}" + (
-            "." if agree else f"; it and the primary test disagree at alpha {spec.alpha:g}, so "
-            "the primary's verdict depends on the size of the differences, not only on their "
-            "order (the primary's verdict stands; the check changes none).")),
-        "Rejecting the null says the cells' average standardised difference is not 0 (the "
-        "sharp null: the label changes no run in any cell); it does not say that every cell, "
-        "or any named one, moves that way. A secondary verdict is about its own cells alone; "
-        "where the primary is not distinguishable, it is no result about the whole table. "
-        "The interval is a stratified-bootstrap percentile interval of the estimate "
-        f"({pooled.BOOT} resamples), approximate at these seed counts."]
-    return PooledTable(pd.DataFrame(rows), notes)
+    return PooledTable(pd.DataFrame(rows), [head, *_checks(primary, spec.alpha),
+                                            *CAVEATS])
+
+
+CAVEATS = [
+    "The null is that within each cell the runs of both arms are exchangeable (one "
+    "distribution); a rejection says the arms differ in at least one cell, and the estimate's "
+    "sign gives the direction of the cells' equal-weight average standardised difference. It "
+    "says nothing of any one cell.",
+    "Secondary tests (gatekeeping, the plan's addendum of 2026-12-23): they are read only where "
+    "the primary test rejects; otherwise their rows say 'not read'. Each secondary family is "
+    "Holm-corrected within itself.",
+    f"The interval is a stratified-bootstrap percentile interval ({pooled.BOOT} resamples); at "
+    "five seeds a side it runs narrow (about 89% coverage under no effect, simulated), so the "
+    "permutation p decides where the two disagree."]
+
+
+def _checks(primary: pooled.Result, alpha: float) -> list[str]:
+    """The declared sensitivity checks beside the primary: van Elteren's ranks and the paired
+    sign flips; each changes no verdict, and where one disagrees with the primary it says so."""
+    rejects = primary.p < alpha
+    rank_agrees = (primary.p_rank < alpha) == rejects and (
+        not rejects or (primary.z_rank > 0) == (primary.estimate > 0))
+    out = [f"Van Elteren's stratified rank-sum test over the same cells (declared sensitivity "
+           f"check, ranks only): z = {primary.z_rank:.2f}, p = {primary.p_rank:.4f}" + (
+               "." if rank_agrees else f"; it does not agree with the primary test at alpha "
+               f"{alpha:g}, so the primary's verdict depends on the size of the differences, "
+               "not only on their order (the primary's verdict stands).")]
+    if primary.p_paired is None:
+        out.append("The paired sign-flip check is not computed: the arms' seeds do not pair.")
+    else:
+        agrees = (primary.p_paired < alpha) == rejects
+        out.append(f"Paired sign-flip test over the seed pairs (declared sensitivity check: the "
+                   f"two arms of a seed share their initial networks and env seeds): p = "
+                   f"{primary.p_paired:.4f}" + ("." if agrees else
+                                                 f"; it does not agree with the primary test at "
+                                                 f"alpha {alpha:g} (the primary's verdict "
+                                                 "stands)."))
+    return out
 
 
 def _waiting(cells: list, got: Values, want: dict, subset: bool) -> str | None:
@@ -116,15 +147,19 @@ def _judged(cells: list[tuple[str, str]], got: Values, want: dict, analysis: Ana
         return [tuple(np.array([got[(a, e, v)][s] for s in want[(a, e, v)]]) for v in (x, y))
                 for a, e in group]
 
+    paired = all(want[(a, e, x)] == want[(a, e, y)] for a, e in cells)  # seed by seed
+    primary = pooled.test(data(cells), seed=seed, paired=paired)
+
     def row(name: str, family: str, group: list, res: pooled.Result,
             p_holm: float | None = None) -> dict:
         adj = res.p if p_holm is None else p_holm
+        read = family == "primary" or primary.p < spec.alpha  # gatekeeping
         return dict(analysis=name, family=family, cells=len(group), estimate=res.estimate,
                     ci_low=res.ci_low, ci_high=res.ci_high, p=res.p, p_holm=adj,
                     alpha=spec.alpha, exact=res.exact,
-                    verdict=words(x, y, adj, spec.alpha, res.estimate))
+                    verdict=words(x, y, adj, spec.alpha, res.estimate) if read else
+                    "not read: the primary test is not distinguishable")
 
-    primary = pooled.test(data(cells), seed=seed)
     rows = [row("all cells", "primary", cells, primary)]
     for key in spec.by:
         groups: dict[str, list[tuple[str, str]]] = {}

@@ -205,7 +205,7 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
         sections += verdict_sections(planned, sc, evals, out, plan, args.against, args.seed)
         if plan.pooled is not None:
             sections += pooled_sections(planned, sc, evals, out, plan, args.seed,
-                                        bool(args.seeds))
+                                        bool(args.seeds), bool(runs.listed.any()))
     stat_sections, agg = stats(sc, out, args.reps, args.seed, args.against)
     sections += stat_sections + key_table(runs, out)
     if getattr(args, "videos", False):

@@ -38,10 +38,11 @@ def verdict_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: 
 
 
 def pooled_sections(planned: dict, sc: pd.DataFrame, evals: pd.DataFrame, out: Path,
-                    plan: Analysis, seed: int, subset: bool = False) -> Sections:
+                    plan: Analysis, seed: int, subset: bool = False,
+                    manifest: bool = True) -> Sections:
     """The declared pooled test ([analysis.pooled]; pooled_verdicts.py), or why it is not
     computed yet: as Markdown, CSV and LaTeX."""
-    t = pooled_verdicts.pooled_family(sc, evals, plan, planned, seed, subset)
+    t = pooled_verdicts.pooled_family(sc, evals, plan, planned, seed, subset, manifest)
     notes = " ".join(t.notes)
     title = "The pooled test (declared)"
     if t.rows.empty:
