@@ -124,3 +124,14 @@ def test_a_tampered_sweep_manifest_is_one_line(tmp_path):
     r = ermrl("report", str(tmp_path), "--reps", "100")
     assert r.returncode == 2 and "is not a sweep's manifest (its entry for 'x'" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "report").exists()
+
+
+def test_a_folder_of_only_damaged_runs_is_a_report_of_their_reasons(tmp_path):
+    # before: a traceback (KeyError 'mean') after half a report was written
+    for i, (key, value) in enumerate([("seed", "abc"), ("algo", 5), ("total_steps", 10**400)]):
+        name = fake_run(tmp_path, "td3", "base", f"E{i}-v0", 0, [0.0, 1.0], done=False)
+        edit_config(tmp_path / name, lambda info, k=key, v=value: info["config"].update({k: v}))
+    r = ermrl("report", str(tmp_path), "--reps", "100")
+    assert r.returncode == 0, r.stderr
+    assert "3 damaged" in r.stdout and "seed is not an integer" in r.stdout
+    assert "algo is not a text" in (tmp_path / "report" / "report.md").read_text()

@@ -199,6 +199,8 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     status = status_table(runs, out, args.seeds)
     planned = report.planned_seeds(runs)  # a damaged run is still one the plan asked for
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
+    if runs.empty:  # every folder is damaged: the status table says why, there is nothing else
+        return _page(args, out, [status], [])
     sc = report.scores(runs, evals)
     sections = [status, *cost_table(runs, out), *tables(runs, sc, out, args.paper)]
     if not sc[sc.algo != RANDOM].empty:
@@ -214,6 +216,11 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     figs = (plots.curves(runs, evals, out, paper) + plots.key_shares(runs, out)
             + plots.intervals(agg, out)
             + plots_paper.state_drift(runs, out) + plots_paper.sampler_histogram(out))
+    return _page(args, out, sections, figs)
+
+
+def _page(args: Any, out: Path, sections: Sections, figs: list[plots.Figure]) -> Path:
+    """report.md and the self-contained report.html from the sections and figures."""
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     src = html_text(args.runs_dir)
     md = [f"# ermrl report: {md_text(args.runs_dir)}", f"_{stamp}_", ""]
