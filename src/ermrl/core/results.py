@@ -31,7 +31,7 @@ from ermrl.core.errors import RunDirError
 from ermrl.core.locks import LOCK as LOCK  # a run folder's LOCK is part of its format: callers
 from ermrl.core.locks import RunLock as RunLock  # name results.LOCK, results.RunLock, results.holder
 from ermrl.core.locks import holder as holder
-from ermrl.core.provenance import provenance
+from ermrl.core.provenance import cpu_model, provenance
 
 CONFIG, EVAL, TRAIN, DONE, STATES = "config.json", "eval.csv", "train.csv", "DONE", "states"
 CHECKPOINT = "checkpoint.safetensors"  # written by checkpoint.py (JAX); named here for sweeps
@@ -122,7 +122,7 @@ def record_usage(run_dir: Path, segment: int, from_step: int, to_step: int,
     info = read_config(run_dir)
     usage = info.setdefault("usage", [])
     entry = {"from_step": from_step, "to_step": to_step, "seconds": round(seconds, 1),
-             "peak_rss_mib": round(peak, 1), "cpu": provenance().get("cpu")}
+             "peak_rss_mib": round(peak, 1), "cpu": cpu_model()}  # not provenance(): no hashing, no git
     usage[segment:] = [entry]
     write_json_atomic(run_dir / CONFIG, info)
 
