@@ -18,6 +18,7 @@ import shutil
 from pathlib import Path
 
 from ermrl.core import results
+from ermrl.core.folder import Folder
 from ermrl.studies import analysis
 
 FILES = (results.CONFIG, results.EVAL, results.TRAIN, results.DONE)
@@ -30,7 +31,7 @@ def strip_paths(run: Path) -> bool:
     if info["config"].get("out") in (None, run.name):
         return False
     info["config"]["out"] = run.name
-    results.write_json_atomic(run / results.CONFIG, info)
+    Folder(run).write_json(results.CONFIG, info)
     return True
 
 

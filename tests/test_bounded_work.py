@@ -135,3 +135,33 @@ def test_a_folder_of_only_damaged_runs_is_a_report_of_their_reasons(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "3 damaged" in r.stdout and "seed is not an integer" in r.stdout
     assert "algo is not a text" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_garbled_recorded_states_leave_the_figure_out_in_one_line_each(tmp_path, capsys):
+    """states/step_x.npz is nobody's stage; a stage that is not record_states' arrays (text, a
+    pickle, arrays of the wrong shape) is one line on stderr, and the report is made."""
+    import numpy as np
+
+    from ermrl.reports.report import ReportArgs
+    from ermrl.reports.report_html import make_report
+
+    name = fake_run(tmp_path / "runs", "ddpg", "base", "Hopper-v5", 0, [0.0, 1.0])
+    states = tmp_path / "runs" / name / "states"
+    states.mkdir()
+    (states / "step_x.npz").write_text("nobody's")
+    (states / "step_0.npz").write_text("junk")
+    np.savez(states / "step_300.npz", step=np.int64(300), states=np.zeros(3), q=np.zeros(4))
+    assert make_report(ReportArgs(tmp_path / "runs", reps=100)) == 0
+    err = capsys.readouterr().err
+    assert f"left out {states / 'step_0.npz'}: unreadable" in err
+    assert f"left out {states / 'step_300.npz'}: not the arrays record_states writes" in err
+    assert "fig1_states" not in (tmp_path / "runs" / "report" / "report.md").read_text()
+
+
+def test_evaluate_on_a_config_without_an_env_is_one_line(tmp_path):
+    name = fake_run(tmp_path, "td3", "base", "Pendulum-v1", 0, [0.0, 1.0])
+    edit_config(tmp_path / name, lambda info: info["config"].pop("env"))
+    before = snapshot(tmp_path)
+    r = ermrl("evaluate", str(tmp_path / name))
+    assert r.returncode == 2 and "names no env; it cannot be evaluated" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and snapshot(tmp_path) == before

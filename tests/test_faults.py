@@ -8,20 +8,25 @@ import pytest
 from ermrl.cli import main
 from ermrl.core import results
 from ermrl.core.damage import damage
+from ermrl.core.folder import Folder
 from ermrl.training import checkpoint
 from test_reliability import RUN, without_speed
 
 ARGS = ["train", "--algo", "td3", *RUN]
 
 
-def full_disk_at(monkeypatch, module, name: str, after: int) -> None:
-    """The `after`+1-th call of module.name fails as a full disk would."""
+def full_disk_at(monkeypatch, module, name: str, after: int, file: str | None = None) -> None:
+    """The `after`+1-th call of module.name (with `file`: of Folder.write on that file) fails as
+    a full disk would."""
     real, calls = getattr(module, name), [0]
 
     def failing(*a, **k):
+        if file is not None and a[1] != file:
+            return real(*a, **k)
         calls[0] += 1
         if calls[0] > after:
-            raise OSError(errno.ENOSPC, "No space left on device", str(a[0]) if a else None)
+            where = str(a[0] / a[1]) if file is not None else str(a[0]) if a else None
+            raise OSError(errno.ENOSPC, "No space left on device", where)
         return real(*a, **k)
 
     monkeypatch.setattr(module, name, failing)
@@ -38,7 +43,7 @@ def test_full_disk_at_a_checkpoint_keeps_the_last_and_resumes_exactly(tmp_path, 
                                                                       monkeypatch, reference):
     cut = tmp_path / "cut"
     with monkeypatch.context() as m:
-        full_disk_at(m, checkpoint, "write_bytes_atomic", after=2)
+        full_disk_at(m, Folder, "write", after=2, file=checkpoint.FILENAME)
         assert main([*ARGS, "--out", str(cut)]) == 4
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("ermrl train: error: writing '")
@@ -65,10 +70,9 @@ def test_full_disk_elsewhere_is_one_line_exit_4(tmp_path, capsys, monkeypatch, s
     from ermrl.training import policy
 
     out = tmp_path / "run"
-    module, name = (results, "write_json_atomic") if site == "config" else (policy,
-                                                                            "write_bytes_atomic")
+    file = results.CONFIG if site == "config" else policy.FILENAME
     with monkeypatch.context() as m:
-        full_disk_at(m, module, name, after=0)
+        full_disk_at(m, Folder, "write", after=0, file=file)
         assert main([*ARGS, "--total-steps", "400", "--out", str(out)]) == 4
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "No space left on device (errno 28)" in err

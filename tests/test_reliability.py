@@ -161,7 +161,7 @@ DAMAGE = [
     ("bit flip in the header", lambda d: flip_byte(d / checkpoint.FILENAME, 40),
      "truncated or corrupt"),
     ("format from the future", lambda d: future_format(d / checkpoint.FILENAME),
-     "has format 99; this ermrl reads up to format 1: upgrade ermrl"),
+     "has format 99; this ermrl reads formats 1 to 2: upgrade ermrl"),
     ("missing", lambda d: (d / checkpoint.FILENAME).unlink(), "has no checkpoint"),
     ("config edited", edit_config, "written with other settings (lr)"),
     ("finished", lambda d: results.mark_done(d), "is finished (DONE); nothing to resume"),

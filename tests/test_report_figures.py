@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from matplotlib.colors import to_hex
 
+from ermrl.core.folder import Folder
 from ermrl.reports import plots, report
 from ermrl.reports.report import ReportArgs
 from ermrl.reports.report_html import make_report
@@ -48,7 +49,7 @@ def cheetah(root, total):
 
 def test_the_papers_cells_stand_beside_runs_of_its_budget(tmp_path, figures):
     runs, evals = cheetah(tmp_path / "runs", plots.PAPER_STEPS)
-    figs = dict(plots.curves(runs, evals, tmp_path, report.paper_table()))
+    figs = dict(plots.curves(runs, evals, Folder(tmp_path), report.paper_table()))
     (ax,) = figures["curves_td3"].axes
     got = sorted(marks(ax), key=lambda m: m[1])
     assert [(round(y), round(e)) for _, y, e in got] == [(7240, 1455), (8795, 1023)]
@@ -66,7 +67,7 @@ def test_the_papers_cells_stand_beside_runs_of_its_budget(tmp_path, figures):
 @pytest.mark.parametrize("total, paper", [(300, True), (plots.PAPER_STEPS, False)])
 def test_no_paper_cell_beside_another_budget_or_without_paper(tmp_path, figures, total, paper):
     runs, evals = cheetah(tmp_path / "runs", total)
-    figs = dict(plots.curves(runs, evals, tmp_path, report.paper_table() if paper else None))
+    figs = dict(plots.curves(runs, evals, Folder(tmp_path), report.paper_table() if paper else None))
     assert marks(figures["curves_td3"].axes[0]) == []
     assert "diamonds" not in figs["curves_td3"]
 
@@ -78,7 +79,7 @@ def test_a_row_of_mixed_budgets_or_unknown_to_the_paper_gets_no_cell(tmp_path, f
     for seed in (0, 1):  # TD3+LINEAR is no row of the paper's Table 1
         fake_run(root, "td3", "linear", "HalfCheetah-v5", seed, [0.0, 1.0], total=plots.PAPER_STEPS)
     runs, evals = report.load_runs(root)
-    plots.curves(runs, evals, tmp_path, report.paper_table())
+    plots.curves(runs, evals, Folder(tmp_path), report.paper_table())
     (ax,) = figures["curves_td3"].axes
     assert [(round(y), round(e)) for _, y, e in marks(ax)] == [(7240, 1455)]  # TD3's alone
 
@@ -115,7 +116,7 @@ def test_key_shares_are_the_seeds_mean_beside_the_schedule(tmp_path, figures):
         write_train(root / name, [dict(step=s, critic_loss=1.0) for s in STEPS],
                     ("step", "critic_loss"))
     runs, _ = report.load_runs(root)
-    figs = dict(plots.key_shares(runs, tmp_path))
+    figs = dict(plots.key_shares(runs, Folder(tmp_path)))
     assert list(figs) == ["key_td3_Hopper-v5"]
     assert "left, the share of steps AN2N flagged key; right, the share of key rows" in \
         figs["key_td3_Hopper-v5"] and "dashed, ERM's scheduled fraction" in figs["key_td3_Hopper-v5"]
@@ -138,7 +139,7 @@ def test_each_schedule_is_drawn_once_and_only_where_the_runs_agree(tmp_path, fig
     erm_row(root, "erm-d", (0,), total, steps, GEN, BATCH, prt_start=0.3)
     erm_row(root, "erm-d", (1,), total, steps, GEN, BATCH, prt_start=0.2)  # its seeds disagree
     runs, _ = report.load_runs(root)
-    figs = dict(plots.key_shares(runs, tmp_path))
+    figs = dict(plots.key_shares(runs, Folder(tmp_path)))
     dashed = [line for line in figures["key_td3_Hopper-v5"].axes[1].lines
               if line.get_linestyle() == "--"]
     assert sorted(line.get_label() for line in dashed) == [
@@ -154,7 +155,7 @@ def test_seeds_without_a_common_step_draw_nothing(tmp_path, figures):
     root = tmp_path / "runs"
     erm_row(root, "erm", (0, 1), 10_000, {0: STEPS, 1: [s + 500 for s in STEPS]}, GEN, BATCH)
     runs, _ = report.load_runs(root)
-    assert plots.key_shares(runs, tmp_path) == [] and not figures
+    assert plots.key_shares(runs, Folder(tmp_path)) == [] and not figures
 
 
 def test_an_unreadable_train_log_is_left_out_with_one_line(tmp_path, capsys):
@@ -189,8 +190,8 @@ def test_a_grids_own_variants_get_colours_of_their_own_in_every_figure(tmp_path,
         fake_run(root, "td3", "base", "Hopper-v5", seed, [0.0, 1.0], total=total)
         fake_run(root, "td3", "linear", "Hopper-v5", seed, [0.0, 2.0], total=total)
     runs, evals = report.load_runs(root)
-    plots.curves(runs, evals, tmp_path)
-    plots.key_shares(runs, tmp_path)
+    plots.curves(runs, evals, Folder(tmp_path))
+    plots.key_shares(runs, Folder(tmp_path))
     (ax,) = figures["curves_td3"].axes
     curve = {line.get_label().split(" (n=")[0]: to_hex(line.get_color()) for line in ax.lines}
     assert len(curve) == 4 and len(set(curve.values())) == 4  # as drawn: 'tab:blue' is C0

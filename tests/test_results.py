@@ -50,11 +50,11 @@ def test_tensorboard_logging(tmp_path):
 
 @pytest.mark.parametrize("umask", [0o022, 0o077, 0o002])
 def test_atomic_writes_take_the_mode_of_the_users_umask(tmp_path, umask):
-    from ermrl.core.atomic import write_bytes_atomic
+    from ermrl.core.folder import Folder
 
     old = os.umask(umask)
     try:
-        write_bytes_atomic(tmp_path / "f", b"x")
+        Folder(tmp_path).write("f", b"x")
     finally:
         os.umask(old)
     assert (tmp_path / "f").stat().st_mode & 0o777 == 0o666 & ~umask
@@ -71,7 +71,9 @@ def test_a_random_run_releases_its_lock(tmp_path):
 
 def test_a_csv_log_refuses_a_value_it_has_no_column_for(tmp_path):
     """A misspelt column is an error, never a silently dropped value."""
-    with results.CsvLog(tmp_path / "t.csv", ["step", "key_fraction_batch"]) as log:
+    from ermrl.core.folder import Folder
+
+    with results.CsvLog(Folder(tmp_path), "t.csv", ["step", "key_fraction_batch"]) as log:
         log.row({"step": 1, "key_fraction_batch": 0.25})
         with pytest.raises(ValueError, match="no column for key_fracton_batch"):
             log.row({"step": 2, "key_fracton_batch": 0.25})

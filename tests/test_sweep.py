@@ -190,7 +190,7 @@ def test_a_worker_that_exits_0_without_a_finished_run_is_a_failure(tmp_path, mon
     from ermrl.studies import executors
 
     def quiet_exit(config, name, work, cores=None):
-        work.mkdir(parents=True, exist_ok=True)
+        work = work.make().path
         log = work / f"{name}.log"
         log.write_text("")
         return subprocess.Popen([sys.executable, "-c", "pass"]), log
@@ -219,7 +219,7 @@ def test_the_pool_announces_its_cores_while_it_runs(tmp_path, monkeypatch):
 
     def probe(config, name, work, cores=None):
         free_while_running.append([try_lock_core(c) is not None for c in sorted(cores)])
-        work.mkdir(parents=True, exist_ok=True)
+        work = work.make().path
         (work / f"{name}.log").write_text("")
         return subprocess.Popen([sys.executable, "-c", "pass"]), work / f"{name}.log"
 

@@ -19,6 +19,7 @@ import tyro
 
 from ermrl import __version__
 from ermrl.core.errors import ErmrlError, WriteError
+from ermrl.core.folder import Folder
 
 T = TypeVar("T")
 
@@ -200,7 +201,7 @@ def cmd_evaluate(args: Sequence[str]) -> int:
         policy = load_policy(a.run_dir)
         images, fps = video.frames(config["env"], policy, episodes, a.seconds, a.seed,
                                    config.get("max_episode_steps"), a.size)
-        video.write(a.video, images, fps)
+        video.write(Folder(a.video.parent), a.video.name, images, fps)  # the user's path
         print(f"{a.video}: {len(images)} frames at {fps:g} fps of {config['algo']} on "
               f"{config['env']}")
         return 0

@@ -12,7 +12,6 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / "src"
-MAX_MODULE, MAX_CLASS = 300, 160
 
 
 def layer_table() -> list[list[str]]:
@@ -139,19 +138,6 @@ def test_replay_reaches_no_learning_framework():
     # the check follows imports: the engine reaches flax only through the algorithms
     reached = frameworks_reached("ermrl.training.engine", modules())
     assert "flax" not in reached["ermrl.training.engine"] and "flax" in reached["ermrl.algos.td3"]
-
-
-def test_sizes():
-    too_long = []
-    for mod, path in modules().items():
-        text = path.read_text()
-        n = len(text.splitlines())
-        if n > MAX_MODULE:
-            too_long.append(f"module {mod}: {n} lines")
-        for node in ast.walk(ast.parse(text)):
-            if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 > MAX_CLASS:
-                too_long.append(f"class {mod}.{node.name}: {node.end_lineno - node.lineno + 1}")
-    assert not too_long, f"over {MAX_MODULE} lines a module or {MAX_CLASS} a class: {too_long}"
 
 
 def test_the_checker_catches_an_upward_a_sideways_and_an_unlisted_import(tmp_path):

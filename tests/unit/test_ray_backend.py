@@ -8,6 +8,7 @@ import pytest
 
 from ermrl.core import results
 from ermrl.core.errors import ConfigError
+from ermrl.core.folder import Folder
 from ermrl.studies import ray_backend
 from ermrl.studies.ray_backend import Inbox, checkpoint_files, task_resources, write_checkpoint
 
@@ -19,7 +20,7 @@ def a_run(d, host="elsewhere"):
                        (results.TRAIN, b"step\n"),
                        (results.LOCK, f"ermrl pid 999999 on {host} since y\n".encode())):
         (d / name).write_bytes(data)
-    results.write_bytes_atomic(d / results.CHECKPOINT, b"ckpt-1")
+    Folder(d).write(results.CHECKPOINT, b"ckpt-1")
     return d
 
 
@@ -33,7 +34,7 @@ def test_a_checkpoint_ships_with_its_logs_and_config_once_per_version(tmp_path):
                      results.EVAL: b"step\n0\n", results.TRAIN: b"step\n",
                      "states/step_0.npz": b"npz"}  # no LOCK
     assert checkpoint_files(d, sig) is None  # already sent
-    results.write_bytes_atomic(d / results.CHECKPOINT, b"ckpt-2")  # the run's next one
+    Folder(d).write(results.CHECKPOINT, b"ckpt-2")  # the run's next one
     sig2, files2 = checkpoint_files(d, sig)
     assert sig2 != sig and files2[results.CHECKPOINT] == b"ckpt-2"
 
@@ -41,9 +42,9 @@ def test_a_checkpoint_ships_with_its_logs_and_config_once_per_version(tmp_path):
 def test_the_driver_writes_the_checkpoint_last(tmp_path, monkeypatch):
     _, files = checkpoint_files(a_run(tmp_path / "node"))
     order = []
-    real = results.write_bytes_atomic
-    monkeypatch.setattr(results, "write_bytes_atomic",
-                        lambda path, data: (order.append(path.name), real(path, data)))
+    real = Folder.write
+    monkeypatch.setattr(Folder, "write",
+                        lambda self, name, data: (order.append(name), real(self, name, data)))
     write_checkpoint(tmp_path / "driver" / "run", files)
     assert order[-1] == results.CHECKPOINT and len(order) == 4
     assert (tmp_path / "driver" / "run" / results.CHECKPOINT).read_bytes() == b"ckpt-1"

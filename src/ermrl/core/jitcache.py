@@ -35,7 +35,7 @@ import zlib
 from collections.abc import Callable, MutableMapping
 from pathlib import Path
 
-from ermrl.core.atomic import write_bytes_atomic
+from ermrl.core.folder import Folder
 
 MAX_BYTES = 1 << 30
 OFF = frozenset({"off", "0", "no", "false", "none"})
@@ -92,7 +92,7 @@ def compile_cache_defaults(environ: MutableMapping[str, str] | None = None) -> P
               "(pip install filelock)", file=sys.stderr)
         return None
     try:
-        ours.mkdir(parents=True, exist_ok=True)
+        Folder(ours).make()
         if not os.access(ours, os.W_OK | os.X_OK):
             raise PermissionError("not writable")
     except OSError as e:
@@ -200,15 +200,15 @@ def _mend_locked(folder: Path) -> int:
         stamp = [st.st_size, st.st_mtime_ns]
         verdict = True if index.get(name) == stamp else readable(entry)
         if verdict is False:
-            entry.unlink()
-            atime.unlink(missing_ok=True)
+            Folder(folder).remove(entry.name)
+            Folder(folder).remove(atime.name)
             removed += 1
             continue
         if verdict:
             checked[name] = stamp
         if atime.name not in names:
-            write_bytes_atomic(atime, time.time_ns().to_bytes(8, "little"))
+            Folder(folder).write(atime.name, time.time_ns().to_bytes(8, "little"))
     if checked != index:
-        write_bytes_atomic(folder / INDEX, (json.dumps({"format": 1, "checked": checked})
-                                            + "\n").encode())
+        Folder(folder).write(INDEX, (json.dumps({"format": 1, "checked": checked})
+                                     + "\n").encode())
     return removed

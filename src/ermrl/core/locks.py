@@ -21,7 +21,9 @@ import threading
 import time
 from pathlib import Path
 
+from ermrl.core import reading
 from ermrl.core.errors import RunDirError
+from ermrl.core.folder import Folder
 
 LOCK = "LOCK"
 # What a LOCK file says of its holder: written by RunLock, read by holder().
@@ -61,19 +63,22 @@ class RunLock:
     """An exclusive flock on <folder>/LOCK, its text naming the holder, its mtime renewed every
     LEASE_SECONDS by a daemon thread from acquire to release."""
 
-    def __init__(self, run_dir: Path, what: str = "written") -> None:
-        self.run_dir, self.fd, self.what = Path(run_dir), -1, what
+    def __init__(self, run_dir: Path | Folder, what: str = "written") -> None:
+        # A Folder keeps the walk from its root (a sweep's _sweep/ must not be a link); a Path
+        # is a root the user named.
+        self.folder = run_dir if isinstance(run_dir, Folder) else Folder(Path(run_dir))
+        self.run_dir, self.fd, self.what = self.folder.path, -1, what
         self._stop = threading.Event()
         self._renewer: threading.Thread | None = None
 
     def acquire(self) -> RunLock:
-        path = self.run_dir / LOCK
+        folder = self.folder
         # A few tries: the file may be released (unlinked) or replaced between our open and our
-        # flock, and a lock won on a file no longer at `path` excludes no one.
+        # flock, and a lock won on a file no longer at LOCK excludes no one.
         for _ in range(5):
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            fd = folder.open_lock(LOCK)
             try:
-                if self._claim(fd, path):
+                if self._claim(fd, folder):
                     self._hold(fd)
                     return self
             except BaseException:
@@ -82,8 +87,9 @@ class RunLock:
             os.close(fd)
         raise RunDirError(f"'{self.run_dir}' has a LOCK that keeps changing hands; try again")
 
-    def _claim(self, fd: int, path: Path) -> bool:
-        """Whether `fd`, open on `path`, is now ours to write; raises where another holds it."""
+    def _claim(self, fd: int, folder: Folder) -> bool:
+        """Whether `fd`, open on the folder's LOCK, is now ours to write; raises where another
+        holds it."""
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             locked = True
@@ -91,10 +97,7 @@ class RunLock:
             locked = False
         text = os.pread(fd, 200, 0).decode(errors="replace").strip()
         st = os.fstat(fd)
-        try:
-            if os.stat(path).st_ino != st.st_ino:
-                return False
-        except FileNotFoundError:
+        if not folder.same_file(LOCK, fd):
             return False
         stale = _stale_holder(text, st.st_mtime)
         if stale is None:
@@ -112,7 +115,7 @@ class RunLock:
             return True
         # Its dead host's flock may outlive it on the server (NFS keeps a lost client's locks):
         # a new file, which that lock does not cover.
-        os.unlink(path)
+        folder.remove(LOCK)
         return False
 
     def _hold(self, fd: int) -> None:
@@ -136,10 +139,9 @@ class RunLock:
             self._stop.set()
             if self._renewer is not None:  # before the close: the fd's number could be reused
                 self._renewer.join()
-            path = self.run_dir / LOCK
-            with contextlib.suppress(FileNotFoundError):  # unless a takeover put another's there
-                if os.stat(path).st_ino == os.fstat(self.fd).st_ino:
-                    path.unlink()
+            folder = self.folder
+            if folder.same_file(LOCK, self.fd):  # unless a takeover put another's there
+                folder.remove(LOCK)
             os.close(self.fd)
             self.fd = -1
 
@@ -152,9 +154,9 @@ def holder(folder: Path) -> str | None:
     while its lease is renewed, and free once it is stale."""
     path = Path(folder) / LOCK
     try:
-        text = path.read_text(errors="replace").strip()
+        text = reading.read_bytes(path, 4096).decode(errors="replace").strip()
         mtime = path.stat().st_mtime
-    except OSError:
+    except (OSError, RunDirError):  # none there, or not a file ermrl wrote
         return None
     if (m := LOCK_HOLDER.match(text)) and m[2] == socket.gethostname():
         try:

@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
 import math
-import shutil
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from ermrl.core import reading
-from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import SETTINGS_GROUPS, from_dict, to_dict
 from ermrl.core.errors import RunDirError
+from ermrl.core.folder import Folder
 from ermrl.core.locks import LOCK as LOCK  # a run folder's LOCK is part of its format: callers
 from ermrl.core.locks import RunLock as RunLock  # name results.LOCK, results.RunLock, results.holder
 from ermrl.core.locks import holder as holder
@@ -79,27 +79,41 @@ def check_run_dir(path: Path, overwrite: bool) -> None:
                           "or new folder")
 
 
+IN_PLACE = (EVAL, TRAIN, LOCK)  # appended to or cut in place, never replaced whole
+
+
+def check_writable(run_dir: Path) -> None:
+    """Before a resume writes anything: no link anywhere in the run folder, and a single name
+    on each file written in place (folder.py says why)."""
+    if not Path(run_dir).is_dir():
+        return  # nothing there to write through: the caller says what is missing
+    folder = Folder(run_dir)
+    folder.check_tree()
+    folder.check_in_place(IN_PLACE)
+
+
 def create_run_dir(path: Path, overwrite: bool) -> RunLock:
     """Check, lock, then (with overwrite) empty the folder: a run in progress is never deleted."""
     check_run_dir(path, overwrite)
-    path.mkdir(parents=True, exist_ok=True)
+    folder = Folder(path)
+    if overwrite and path.is_dir():  # a link anywhere inside refuses the run before it locks
+        check_writable(path)  # or removes anything
+    folder.make()
     lock = RunLock(path).acquire()
     if overwrite:
-        for child in path.iterdir():
-            if child.name != LOCK:
-                shutil.rmtree(child) if child.is_dir() else child.unlink()
+        try:
+            folder.empty(keep=(LOCK,))
+        except BaseException:
+            lock.release()
+            raise
     return lock
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    write_bytes_atomic(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 def write_config(run_dir: Path, config: dict[str, Any], name: str, variant: str, obs_dim: int,
                  act_dim: int) -> None:
     info = {"config": config, "name": name, "variant": variant, "versions": versions(),
             "env": {"obs_dim": obs_dim, "act_dim": act_dim}, "provenance": provenance()}
-    write_json_atomic(run_dir / CONFIG, info)
+    Folder(run_dir).write_json(CONFIG, info)
 
 
 def record_resume(run_dir: Path, step: int) -> None:
@@ -107,7 +121,7 @@ def record_resume(run_dir: Path, step: int) -> None:
     and finished by another says so."""
     info = read_config(run_dir)
     info.setdefault("resumes", []).append({"step": step, **provenance()})
-    write_json_atomic(run_dir / CONFIG, info)
+    Folder(run_dir).write_json(CONFIG, info)
 
 
 def record_usage(run_dir: Path, segment: int, from_step: int, to_step: int,
@@ -124,7 +138,7 @@ def record_usage(run_dir: Path, segment: int, from_step: int, to_step: int,
     entry = {"from_step": from_step, "to_step": to_step, "seconds": round(seconds, 1),
              "peak_rss_mib": round(peak, 1), "cpu": cpu_model()}  # not provenance(): no hashing, no git
     usage[segment:] = [entry]
-    write_json_atomic(run_dir / CONFIG, info)
+    Folder(run_dir).write_json(CONFIG, info)
 
 
 def usage_totals(info: dict[str, Any]) -> tuple[float, float]:
@@ -153,7 +167,7 @@ def eval_row(step: int, returns: Any, lengths: list[int]) -> dict[str, Any]:
 
 
 def mark_done(run_dir: Path) -> None:
-    write_bytes_atomic(run_dir / DONE, b"done\n")
+    Folder(run_dir).write(DONE, b"done\n")
 
 
 def is_done(run_dir: Path) -> bool:
@@ -165,27 +179,41 @@ class CsvLog:
     value for a column the header lacks is an error, never dropped.
 
     `truncate_to` (a resume) first cuts the file back to the byte offset a checkpoint recorded,
-    so rows written after that checkpoint are written again, never twice."""
+    so rows written after that checkpoint are written again, never twice. `mark()` is what a
+    checkpoint records of the file: its length and the SHA-256 of its bytes, kept as rows are
+    written, so that a resume can tell the file is the one the checkpoint saw."""
 
-    def __init__(self, path: Path, columns: list[str], truncate_to: int | None = None) -> None:
-        self.columns = columns
-        if truncate_to is not None:
-            with path.open("r+b") as f:
-                f.truncate(truncate_to)
-        self.file = path.open("a", newline="")
-        self.writer = csv.DictWriter(self.file, columns)
-        if self.file.tell() == 0:
+    def __init__(self, folder: Folder, name: str, columns: list[str],
+                 truncate_to: int | None = None) -> None:
+        self.columns, self.path = columns, folder / name
+        self.file = folder.append(name, truncate_to)
+        kept = reading.read_bytes(self.path, reading.CSV_LIMIT) if self.file.tell() else b""
+        self.sha, self.size = hashlib.sha256(kept), len(kept)
+        self.buf = io.StringIO()
+        self.writer = csv.DictWriter(self.buf, columns)
+        if self.size == 0:
             self.writer.writeheader()
+            self._flush()
 
     def row(self, values: dict[str, Any]) -> None:
         if unknown := sorted(set(values) - set(self.columns)):
-            raise ValueError(f"{self.file.name} has no column for {', '.join(unknown)}: a "
+            raise ValueError(f"{self.path.name} has no column for {', '.join(unknown)}: a "
                              "component returned a value it did not declare in train_columns")
         self.writer.writerow({k: _fmt(v) for k, v in values.items()})
-        self.file.flush()
+        self._flush()
 
-    def tell(self) -> int:
-        return self.file.tell()
+    def _flush(self) -> None:
+        text = self.buf.getvalue()
+        self.buf.seek(0)
+        self.buf.truncate()
+        self.file.write(text)
+        self.file.flush()
+        data = text.encode()
+        self.sha.update(data)
+        self.size += len(data)
+
+    def mark(self) -> dict[str, Any]:
+        return {"bytes": self.size, "sha256": self.sha.hexdigest()}
 
     def close(self) -> None:
         self.file.close()
@@ -244,5 +272,4 @@ def record_states(run_dir: Path, t: int, states: np.ndarray, q: np.ndarray,
     ep_index = np.concatenate([np.full(len(ep.rewards), i) for i, ep in enumerate(episodes)])
     buf = io.BytesIO()
     np.savez(buf, step=np.int64(t), states=states, q=q.astype(np.float32), episode=ep_index)
-    (run_dir / STATES).mkdir(exist_ok=True)
-    write_bytes_atomic(run_dir / STATES / f"step_{t}.npz", buf.getvalue())
+    Folder(run_dir).sub(STATES).write(f"step_{t}.npz", buf.getvalue())

@@ -41,10 +41,14 @@ def try_lock_core(core: int, folder: Path | None = None) -> IO[str] | None:
     the kernel drops it when the holder dies."""
     import fcntl
 
-    folder = folder or Path(os.environ.get("ERMRL_CORE_LOCKS")
-                            or Path(tempfile.gettempdir()) / f"ermrl-cores-{os.getuid()}")
-    folder.mkdir(parents=True, exist_ok=True)
-    f = (folder / f"core-{core}.lock").open("a")
+    from ermrl.core.folder import Folder
+
+    # Under a shared TMPDIR the folder is walked to without following a link: another user's
+    # link there is refused, not written through.
+    given = folder or os.environ.get("ERMRL_CORE_LOCKS")
+    where = (Folder(Path(given)) if given else
+             Folder(Path(tempfile.gettempdir())).sub(f"ermrl-cores-{os.getuid()}"))
+    f = where.append(f"core-{core}.lock")
     try:
         fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:

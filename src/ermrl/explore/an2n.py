@@ -113,9 +113,8 @@ class AN2N:
         window."""
         row = {"key_fraction_generated": self.key_gen / max(steps, 1),
                "dilemma_size": len(self.memory)}
-        sims = [s for s in self.sims if np.isfinite(s)]  # a format-1 checkpoint may hold -inf
-        if sims:
-            row.update(sim_mean=float(np.mean(sims)), sim_max=float(np.max(sims)))
+        if self.sims:  # finite only: the similarity to an empty memory (-inf) is not kept
+            row.update(sim_mean=float(np.mean(self.sims)), sim_max=float(np.max(self.sims)))
         self.key_gen, self.sims = 0, []
         return row
 

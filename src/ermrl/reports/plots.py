@@ -20,8 +20,8 @@ import numpy as np
 import pandas as pd
 
 from ermrl.core import results
-from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import LEARNERS
+from ermrl.core.folder import Folder
 from ermrl.reports.render import stem
 from ermrl.reports.report import read_train, task
 
@@ -46,14 +46,14 @@ def palette(variants: list[str]) -> dict[str, str]:
     return {**fixed, **{v: free[i % len(free)] for i, v in enumerate(others)}}
 
 
-def save(fig: plt.Figure, out: Path, name: str) -> None:
+def save(fig: plt.Figure, out: Folder, name: str) -> None:
     """PNG and SVG, each written whole or not at all (savefig writes in place); `name` is a
     render.stem."""
     fig.tight_layout()
     for suffix, kw in ((".png", {"dpi": 110}), (".svg", {})):
         buf = io.BytesIO()
         fig.savefig(buf, format=suffix[1:], bbox_inches="tight", **kw)  # with a legend below
-        write_bytes_atomic(out / f"{name}{suffix}", buf.getvalue())
+        out.write(f"{name}{suffix}", buf.getvalue())
     plt.close(fig)
 
 
@@ -98,7 +98,7 @@ def _paper_mark(ax: plt.Axes, paper: pd.DataFrame | None, lab: str, env: str,
     return True
 
 
-def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Path,
+def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Folder,
            paper: pd.DataFrame | None = None) -> list[Figure]:
     """Per algorithm: one panel per env, each variant against the base (Figures 4-6), with the
     paper's Table 1 cells beside runs of its budget; per env: every row on one task (Figure 7a).
@@ -196,7 +196,7 @@ def _key_caption(algo: str, env: str, axes: np.ndarray, schedules: dict, unsched
     return text
 
 
-def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
+def key_shares(runs: pd.DataFrame, out: Folder) -> list[Figure]:
     """Per algorithm and env: over training, the share of steps AN2N flagged key and the share
     of key rows in the minibatches (each train.csv row's window; mean ± std over seeds), beside
     the scheduled fraction. Finished runs that log them only."""
@@ -228,7 +228,7 @@ def key_shares(runs: pd.DataFrame, out: Path) -> list[Figure]:
     return figs
 
 
-def intervals(agg: pd.DataFrame, out: Path) -> list[Figure]:
+def intervals(agg: pd.DataFrame, out: Folder) -> list[Figure]:
     if agg.empty:
         return []
     fig, ax = plt.subplots(figsize=(6, 0.5 * len(agg) + 1.2))

@@ -11,11 +11,12 @@ import numpy as np
 import pandas as pd
 
 from ermrl.core import reading, results
+from ermrl.core.folder import Folder
 from ermrl.reports.plots import Figure, plt, save
 from ermrl.reports.render import stem
 
 
-def sampler_histogram(out: Path, size: int = 1000, draws: int = 200_000) -> list[Figure]:
+def sampler_histogram(out: Folder, size: int = 1000, draws: int = 200_000) -> list[Figure]:
     """Figure 2: where the linear sampler draws in a full buffer, against the uniform one."""
     from ermrl.replay.samplers import linear, uniform
 
@@ -35,7 +36,7 @@ def sampler_histogram(out: Path, size: int = 1000, draws: int = 200_000) -> list
                              "(the paper's Figure 2); the dashed line is the exact pmf")]
 
 
-def state_drift(runs: pd.DataFrame, out: Path, per_stage: int = 100) -> list[Figure]:
+def state_drift(runs: pd.DataFrame, out: Folder, per_stage: int = 100) -> list[Figure]:
     """Figure 1: evaluation states at two training stages, coloured by Q, with the per-dimension
     shift of the mean in units of the pooled std. One figure per env, from the first finished
     run (DDPG first, as in the paper) that recorded two stages."""
@@ -47,15 +48,38 @@ def state_drift(runs: pd.DataFrame, out: Path, per_stage: int = 100) -> list[Fig
                              if p.stem[5:].isdigit()  # step_x.npz is nobody's stage
                              and reading.regular_size(p) is not None),
                             key=lambda p: int(p.stem[5:]))
-            if len(stages) >= 2:
-                figs.append(_drift_figure(Path(path), stages[0], stages[-1], out, per_stage))
+            ends = (stages[0], stages[-1]) if len(stages) >= 2 else ()
+            data = [d for p in ends if (d := _stage(p)) is not None]
+            if len(data) == 2:
+                figs.append(_drift_figure(Path(path), data, out, per_stage))
                 break
     return figs
 
 
-def _drift_figure(run: Path, a: Path, b: Path, out: Path, per_stage: int) -> Figure:
+def _stage(path: Path) -> dict[str, np.ndarray] | None:
+    """A states/step_<t>.npz as record_states writes it, or None with one line on stderr (the
+    figure then comes from another run, or is left out)."""
+    import sys
+    import zipfile
+
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            d = {k: np.asarray(f[k]) for k in ("step", "states", "q")}
+        ok = (d["states"].ndim == 2 and d["q"].shape == d["states"].shape[:1]
+              and len(d["q"]) > 0 and d["step"].shape == () and
+              all(np.issubdtype(d[k].dtype, np.number) for k in d))
+        if ok:
+            return d
+        why = "not the arrays record_states writes"
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
+        why = f"unreadable ({type(e).__name__})"
+    print(f"report: left out {path}: {why}", file=sys.stderr)
+    return None
+
+
+def _drift_figure(run: Path, data: list[dict[str, np.ndarray]], out: Folder,
+                  per_stage: int) -> Figure:
     rng = np.random.default_rng(0)
-    data = [np.load(p, allow_pickle=False) for p in (a, b)]
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     for ax, d, tag in zip(axes[:2], data, "ab"):
         s, q = d["states"], d["q"]

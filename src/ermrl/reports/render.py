@@ -27,12 +27,11 @@ from __future__ import annotations
 import html
 import re
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import pandas as pd
 
-from ermrl.core.atomic import write_bytes_atomic
+from ermrl.core.folder import Folder
 
 _MD = re.compile(r"([\\`*_<|~&]|\](?=\())")
 _LATEX = {"\\": r"\textbackslash{}", "{": r"\{", "}": r"\}", "$": r"\$", "&": r"\&", "#": r"\#",
@@ -131,15 +130,15 @@ def csv_cell(v: Any) -> Any:
         return "'" + v
 
 
-def write_text(path: Path, text: str) -> None:
-    write_bytes_atomic(path, text.encode())
+def write_text(out: Folder, name: str, text: str) -> None:
+    out.write(name, text.encode())
 
 
-def write_csv(df: pd.DataFrame, path: Path, index: bool = True) -> None:
+def write_csv(df: pd.DataFrame, out: Folder, name: str, index: bool = True) -> None:
     """pandas writes in place, so a report killed mid-table would leave half a CSV: the text is
     made first, then written atomically; every text cell, header and index through csv_cell."""
     safe = df.map(csv_cell) if len(df) else df.copy()
     safe.columns = [csv_cell(c) for c in df.columns]
     if index:
         safe.index = df.index.map(csv_cell)
-    write_text(path, safe.to_csv(index=index))
+    write_text(out, name, safe.to_csv(index=index))

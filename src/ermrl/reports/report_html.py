@@ -6,7 +6,6 @@ module: one import, one way."""
 from __future__ import annotations
 
 import base64
-import dataclasses
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -16,6 +15,7 @@ import pandas as pd
 from ermrl.core import results
 from ermrl.core.config import RANDOM
 from ermrl.core.errors import ConfigError, RunDirError
+from ermrl.core.folder import Folder
 from ermrl.reports import plots, plots_paper, report
 from ermrl.reports import stats as stats_
 from ermrl.reports.made_by import code_versions, cpu_kinds
@@ -42,36 +42,36 @@ img{max-width:100%;border:1px solid #eee}figure{margin:1.5em 0}figcaption{color:
 .note{color:#555;font-size:.9em}"""
 
 
-def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Path, paper: bool) -> list[dict[str, Any]]:
+def tables(runs: pd.DataFrame, sc: pd.DataFrame, out: Folder, paper: bool) -> list[dict[str, Any]]:
     """Table 1 twice (final, mean over all evaluations) and, optionally, beside the paper's."""
     shown = []
     for metric, what in METRICS.items():
         t = report.table1(runs, sc, metric)
-        write_csv(t, out / f"table1_{metric}.csv", index=False)
+        write_csv(t, out, f"table1_{metric}.csv", index=False)
         w = report.wide(t)
         caption = (f"Table 1 ({what}): mean ± std over seeds; the highest mean per column in "
                    "bold (a mean, not a verdict: see Verdicts)")
-        write_text(out / f"table1_{metric}.md", markdown_table(w) + "\n")
-        write_text(out / f"table1_{metric}.tex", latex_table(w, caption))
+        write_text(out, f"table1_{metric}.md", markdown_table(w) + "\n")
+        write_text(out, f"table1_{metric}.tex", latex_table(w, caption))
         shown.append(table_section(caption, w))
         if metric == "final" and not (seeds := report.by_seed(sc, metric)).empty:
-            write_text(out / "final_by_seed.md", markdown_table(seeds) + "\n")
+            write_text(out, "final_by_seed.md", markdown_table(seeds) + "\n")
             shown.append(table_section("Final evaluation of each run, by seed", seeds))
         if paper and metric == "final" and (bp := report.beside_paper(t)) is not None:
-            write_csv(bp, out / "table1_vs_paper.csv")
+            write_csv(bp, out, "table1_vs_paper.csv")
             title = ("Ours (final, v5 envs) beside the paper's Table 1 (v2 envs; the paper does not "
                      "say which statistic it reports)")
             shown.append(table_section(title, bp))
     return shown
 
 
-def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
+def stats(sc: pd.DataFrame, out: Folder, reps: int, seed: int,
           against: str | None = None) -> tuple[Sections, pd.DataFrame]:
     if sc[sc.algo != RANDOM].empty:
         return [], pd.DataFrame()
     agg, poi = stats_.aggregates(sc, reps, seed, against)
-    write_csv(agg, out / "iqm.csv", index=False)
-    write_csv(poi, out / "probability_of_improvement.csv", index=False)
+    write_csv(agg, out, "iqm.csv", index=False)
+    write_csv(poi, out, "probability_of_improvement.csv", index=False)
     fmt = lambda x: f"{x:.3f}"  # noqa: E731
     a = pd.DataFrame({"IQM": agg.iqm.map(fmt), "95% CI": [f"[{lo:.3f}, {hi:.3f}]" for lo, hi in
                                                           zip(agg.ci_low, agg.ci_high)],
@@ -91,11 +91,11 @@ def stats(sc: pd.DataFrame, out: Path, reps: int, seed: int,
     return shown, agg
 
 
-def key_table(runs: pd.DataFrame, out: Path) -> Sections:
+def key_table(runs: pd.DataFrame, out: Folder) -> Sections:
     k = report.key_fractions(runs)
     if k.empty:
         return []
-    write_csv(k, out / "key_fractions.csv", index=False)
+    write_csv(k, out, "key_fractions.csv", index=False)
     ms = lambda m, s: f"{m:.3f}" + ("" if pd.isna(s) else f" ± {s:.3f}")  # noqa: E731
     w = pd.DataFrame({
         "env": k.env, "flagged key (share of steps)": [
@@ -109,7 +109,7 @@ def key_table(runs: pd.DataFrame, out: Path) -> Sections:
     return [table_section(title, w)]
 
 
-def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
+def clips(sc: pd.DataFrame, out: Folder, seconds: float) -> Sections:
     """Per env and row, the best seed's final policy filmed: an MP4 clip, or a filmstrip PNG
     where ffmpeg is missing; a row that cannot be filmed gets a note instead."""
     from ermrl.core.errors import ErmrlError
@@ -137,9 +137,9 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
             images, fps = video.frames(env, NumpyPolicy.load(Path(best.path)), 1, seconds, 1000,
                                        config.get("max_episode_steps"), size=320)
             if ext == "mp4":
-                video.write(out / f"{name}.mp4", images, fps)
+                video.write(out, f"{name}.mp4", images, fps)
             else:
-                video.filmstrip(out / f"{name}.png", images)
+                video.filmstrip(out, f"{name}.png", images)
         except ErmrlError as e:
             md.append(f"- {md_text(what)}: not filmed ({md_text(e)})")
             body.append(f"<p class=note>{html_text(what)}: not filmed ({html_text(e)})</p>")
@@ -154,8 +154,8 @@ def clips(sc: pd.DataFrame, out: Path, seconds: float) -> Sections:
     return [dict(title=title, md="\n".join(md), html="".join(body))]
 
 
-def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> dict[str, Any]:
-    write_csv(runs.drop(columns=["order"]), out / "runs.csv", index=False)
+def status_table(runs: pd.DataFrame, out: Folder, seeds: tuple[int, ...] = ()) -> dict[str, Any]:
+    write_csv(runs.drop(columns=["order"]), out, "runs.csv", index=False)
     not_done = runs[runs.status != report.DONE]
     counts = runs.status.value_counts().to_dict()
     title = "Runs: " + ", ".join(f"{counts.get(k, 0)} {k}" for k in
@@ -173,7 +173,7 @@ def status_table(runs: pd.DataFrame, out: Path, seeds: tuple[int, ...] = ()) -> 
                          code)
 
 
-def cost_table(runs: pd.DataFrame, out: Path) -> Sections:
+def cost_table(runs: pd.DataFrame, out: Folder) -> Sections:
     """What each arm's finished runs cost (config.json's `usage`), and on how many CPU kinds
     they ran: an arm whose runs all fell on one kind of machine says so here."""
     done = runs[(runs.status == report.DONE) & (runs.algo != RANDOM)]
@@ -189,13 +189,13 @@ def cost_table(runs: pd.DataFrame, out: Path) -> Sections:
     w = pd.DataFrame(rows).set_index("arm")
     w.columns = ["runs with a record", "wall hours, median (range)", "peak memory, MiB",
                  "CPU kinds"]
-    write_csv(w, out / "cost.csv")
+    write_csv(w, out, "cost.csv")
     title = "What the finished runs cost, per arm (wall time summed over a run's sessions)"
     return [table_section(title, w)]
 
 
-def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analysis) -> Path:
-    out: Path = args.out
+def write_report(args: Any, out: Folder, runs: pd.DataFrame, evals: pd.DataFrame,
+                 plan: Analysis) -> Path:
     status = status_table(runs, out, args.seeds)
     planned = report.planned_seeds(runs)  # a damaged run is still one the plan asked for
     runs = runs[runs.status != report.DAMAGED]  # listed with their reason, shown nowhere else
@@ -219,7 +219,7 @@ def write_report(args: Any, runs: pd.DataFrame, evals: pd.DataFrame, plan: Analy
     return _page(args, out, sections, figs)
 
 
-def _page(args: Any, out: Path, sections: Sections, figs: list[plots.Figure]) -> Path:
+def _page(args: Any, out: Folder, sections: Sections, figs: list[plots.Figure]) -> Path:
     """report.md and the self-contained report.html from the sections and figures."""
     stamp = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     src = html_text(args.runs_dir)
@@ -239,10 +239,10 @@ def _page(args: Any, out: Path, sections: Sections, figs: list[plots.Figure]) ->
         body.append(f'<figure id="{n}"><img alt="{n}.png" src="data:image/png;base64,'
                     f'{data}"><figcaption>{html_text(caption)} (<a href="{n}.svg">'
                     f"{n}.svg</a>)</figcaption></figure>")
-    write_text(out / "report.md", "\n".join(md))
+    write_text(out, "report.md", "\n".join(md))
     page = (f"<!doctype html><html><head><meta charset=utf-8><title>ermrl report</title>"
             f"<style>{CSS}</style></head><body>{''.join(body)}</body></html>")
-    write_text(out / "report.html", page)
+    write_text(out, "report.html", page)
     return out / "report.html"
 
 
@@ -253,7 +253,7 @@ def make_report(args: report.ReportArgs) -> int:
         raise ConfigError(f"--video-seconds must be positive, got {args.video_seconds}")
     if not 0 <= args.seed < 2**32:
         raise ConfigError(f"--seed must be in [0, 2**32 - 1] (numpy's seed range), got {args.seed}")
-    out = args.out or args.runs_dir / "report"
+    out = Folder(args.out) if args.out else Folder(args.runs_dir).sub("report")
     runs, evals = report.load_runs(args.runs_dir)
     if args.seeds:
         if missing := sorted(set(args.seeds) - set(runs.seed)):
@@ -268,8 +268,9 @@ def make_report(args: report.ReportArgs) -> int:
         shown = ", ".join(sorted(set(runs.variant) - {RANDOM}))
         raise ConfigError(f"--against '{args.against}': no run of that variant under "
                           f"'{args.runs_dir}'; the variants there are {shown}")
-    out.mkdir(parents=True, exist_ok=True)
-    path = write_report(dataclasses.replace(args, out=out), runs, evals, plan)
+    if out.exists():  # a link anywhere in it is refused before the first file is written
+        out.check_tree()
+    path = write_report(args, out.make(), runs, evals, plan)
     n = runs.status.value_counts()
     damaged = n.get(report.DAMAGED, 0)
     print(f"report: {path}  ({n.get(report.DONE, 0)} runs done, "

@@ -207,10 +207,10 @@ def check(out: Path, analysis: Analysis) -> None:
 
 def write(out: Path, analysis: Analysis) -> None:
     """analysis.json in a sweep's folder, beside sweep.json (after check)."""
-    from ermrl.core.results import write_json_atomic
+    from ermrl.core.folder import Folder
 
     check(out, analysis)
-    write_json_atomic(out / FILE, analysis.to_json())
+    Folder(out).write_json(FILE, analysis.to_json())
 
 
 def _text(path: Path, where: str) -> str:

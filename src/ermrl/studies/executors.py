@@ -20,6 +20,7 @@ from typing import Any
 
 from ermrl.core import results
 from ermrl.core.config import RunConfig, to_dict
+from ermrl.core.folder import Folder
 from ermrl.core.jitcache import compile_cache_defaults
 from ermrl.core.threads import BLAS_ONE_THREAD, XLA_ONE_THREAD, announced_cores, core_is_free
 
@@ -74,13 +75,12 @@ def slot_cores(workers: int) -> list[set[int]] | None:
     return [{cores[k % len(cores)]} for k in range(workers)]
 
 
-def start_worker(config: dict[str, Any], name: str, work: Path,
+def start_worker(config: dict[str, Any], name: str, work: Folder,
                  cores: set[int] | None = None) -> tuple[subprocess.Popen, Path]:
-    work.mkdir(parents=True, exist_ok=True)
     spec, log = work / f"{name}.json", work / f"{name}.log"
-    results.write_json_atomic(spec, config)
+    work.write_json(spec.name, config)
     pin = None if cores is None else (lambda: os.sched_setaffinity(0, cores))
-    with log.open("w") as f:
+    with work.append(log.name, truncate_to=0) as f:
         proc = subprocess.Popen([sys.executable, "-m", "ermrl.studies.worker", str(spec)], stdout=f,
                                 stderr=subprocess.STDOUT, env=child_env(), preexec_fn=pin)
     return proc, log
@@ -112,7 +112,7 @@ def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, 
                 while queue and len(running) < workers:
                     cfg, slot = queue.pop(0), free.pop(0)
                     attempts[cfg.name] += 1
-                    proc, log = start_worker(to_dict(cfg), cfg.name, out / WORK,
+                    proc, log = start_worker(to_dict(cfg), cfg.name, Folder(out).sub(WORK),
                                              None if cores is None else cores[slot])
                     running[cfg.name] = (proc, log, time.perf_counter(), cfg, slot)
                 time.sleep(0.25)

@@ -23,6 +23,7 @@ from typing import Any
 from ermrl.core import results
 from ermrl.core.config import RunConfig, to_dict
 from ermrl.core.errors import ConfigError, RunDirError
+from ermrl.core.folder import Folder
 from ermrl.core.threads import claimed_core
 from ermrl.studies.executors import WORK, Done, Outcome, Retry, Tick, outcome, retryable, start_worker
 
@@ -62,8 +63,7 @@ def write_checkpoint(run_dir: Path, files: Files) -> None:
     first and the checkpoint last, each atomically, so the folder always resumes (a log longer
     than an older checkpoint's offsets is cut back by the resume)."""
     for name in sorted(files, key=lambda n: n == results.CHECKPOINT):
-        (run_dir / name).parent.mkdir(parents=True, exist_ok=True)
-        results.write_bytes_atomic(run_dir / name, files[name])
+        Folder(run_dir).write(name, files[name])
 
 
 class Inbox:
@@ -109,7 +109,7 @@ def ray_task(config: dict[str, Any], name: str, out: str, token: str, inbox: Any
     t0, shared = time.perf_counter(), Path(out, WORK, "token")
     if not os.environ.get(UNSHARED) and shared.is_file() and shared.read_text() == token:
         with claimed_core() as core:
-            proc, log = start_worker(config, name, Path(out) / WORK, core)
+            proc, log = start_worker(config, name, Folder(Path(out)).sub(WORK), core)
             o = outcome(name, proc.wait(), t0, log, Path(config["out"]))
         return o.code, o.error, None
     with tempfile.TemporaryDirectory() as tmp, claimed_core() as core:
@@ -118,7 +118,8 @@ def ray_task(config: dict[str, Any], name: str, out: str, token: str, inbox: Any
             import ray
 
             write_checkpoint(run_dir, ray.get(start[0]))  # the worker resumes from it
-        proc, log = start_worker({**config, "out": str(run_dir)}, name, Path(tmp) / WORK, core)
+        proc, log = start_worker({**config, "out": str(run_dir)}, name,
+                                 Folder(Path(tmp)).sub(WORK), core)
         rc = proc.wait() if inbox is None else _watch(proc, run_dir, name, inbox)
         o = outcome(name, rc, t0, log, run_dir)
         files = {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
@@ -132,20 +133,18 @@ def _write_back(out: Path, name: str, files: Files) -> None:
     """A finished task's files over the run folder, DONE last; files the run no longer has (its
     checkpoint) go once DONE is written. Never emptied first: until DONE the folder still
     resumes from the last checkpoint received."""
-    run_dir = out / name
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir, folder = out / name, Folder(out).sub(name)
     for rel, data in sorted(files.items(), key=lambda kv: kv[0] == results.DONE):
-        path = (run_dir / rel).resolve()
-        path.parent.mkdir(parents=True, exist_ok=True)
-        results.write_bytes_atomic(path, data)
+        # the worker's log comes as ../_sweep/<run>.log: it belongs in the sweep's folder
+        Folder(out).write(rel[3:], data) if rel.startswith("../") else folder.write(rel, data)
     if results.DONE in files:
         for p in run_dir.iterdir():
             if p.is_file() and p.name not in files and p.name != results.LOCK:
-                p.unlink()
+                folder.remove(p.name)
         # A LOCK left by a worker on a lost node that shared the folder: taken and so removed
         # (a fresh one of another host's is left to its lease).
         with contextlib.suppress(RunDirError):
-            results.RunLock(run_dir).acquire().release()
+            results.RunLock(folder).acquire().release()
 
 
 def _collect(ray: Any, ref: Any, out: Path, name: str) -> tuple[int, str]:
@@ -196,8 +195,7 @@ def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | N
     except ImportError:
         raise ConfigError("--backend ray needs the ray extra: pip install 'ermrl[ray]'") from None
     resources, token = task_resources(), secrets.token_hex(16)
-    (out / WORK).mkdir(parents=True, exist_ok=True)
-    results.write_bytes_atomic(out / WORK / "token", token.encode())
+    Folder(out).sub(WORK).write("token", token.encode())
     quiet = {"log_to_driver": False, "logging_level": "ERROR"}
     if address:
         ray.init(address=address, **quiet)

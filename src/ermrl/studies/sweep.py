@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import shutil
 import signal
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ from ermrl.core import results
 from ermrl.core.config import RANDOM, RunConfig, to_dict
 from ermrl.core.damage import damage
 from ermrl.core.errors import ConfigError, RunDirError
+from ermrl.core.folder import Folder
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.grids import Grid, apply_settings, expand, load_grid
 
@@ -70,8 +70,8 @@ def write_manifest(out: Path, grid: Grid, cfgs: list[RunConfig]) -> None:
         runs = results.read_json(path).get("runs", {})
     runs.update({c.name: {"algo": c.algo, "variant": c.variant, "env": c.env, "seed": c.seed,
                           "total_steps": c.total_steps} for c in cfgs})
-    out.mkdir(parents=True, exist_ok=True)
-    results.write_json_atomic(path, {"format": 1, "grid": dataclasses.asdict(grid), "runs": runs})
+    Folder(out).write_json(results.MANIFEST, {"format": 1, "grid": dataclasses.asdict(grid),
+                                              "runs": runs})
 
 
 @dataclass(frozen=True)
@@ -132,6 +132,7 @@ def run_sweep(args: SweepArgs) -> int:
     if out.exists() and not out.is_dir():
         raise RunDirError(f"--out '{out}' is a file; give a folder for the sweep")
     cfgs = expand(grid, out, args.max_runs)
+    _refuse_links(out, cfgs)
     p = plan(cfgs, args.redo_damaged)
     analysis_.check(out, grid.analysis)
     _print_plan(out, cfgs, p, args)
@@ -139,15 +140,26 @@ def run_sweep(args: SweepArgs) -> int:
         return 0
     # One sweep per folder: a second would start the same runs (each run's own lock would then
     # refuse them one by one, as failures). The OS drops the lock when the sweep dies.
-    (out / WORK).mkdir(parents=True, exist_ok=True)
-    lock = results.RunLock(out / WORK, "swept").acquire()
+    lock = results.RunLock(Folder(out).sub(WORK).make(), "swept").acquire()
     try:
         p = plan(cfgs, args.redo_damaged)  # planned again, now alone
         for cfg in p.redo:  # asked for: what the damaged folder held goes
-            shutil.rmtree(cfg.run_dir())
+            Folder(out).remove(cfg.run_dir().name)
         return _execute(args, out, grid, cfgs, p)
     finally:
         lock.release()
+
+
+def _refuse_links(out: Path, cfgs: list[RunConfig]) -> None:
+    """A link where the sweep writes (its files, _sweep/, a run's folder) is refused before
+    anything is read or planned; each run's worker checks inside its own folder."""
+    from ermrl.studies.executors import WORK
+
+    folder = Folder(out)
+    for name in (results.MANIFEST, analysis_.FILE, WORK, *(c.run_dir().name for c in cfgs)):
+        folder.exists(name)
+    if folder.exists(WORK):
+        folder.sub(WORK).check_tree()
 
 
 def _execute(args: SweepArgs, out: Path, grid: Grid, cfgs: list[RunConfig], p: Plan) -> int:

@@ -3,9 +3,10 @@
 `checkpoint.safetensors` in the run folder holds, as tensors, the agent state (networks, targets,
 optimiser states, SAC's temperature, the JAX key), both replay buffers, the dilemma memory, the
 key gate's window and the current observation; and, as JSON in the safetensors metadata, the
-step, counters, every numpy RNG state (the run's, the training env's, the eval env's), the log
-files' byte offsets, the train.csv window being averaged, the format version and a SHA-256 of
-every tensor and of that JSON. It is written through a temporary file, fsync and rename, so the
+step, counters, every numpy RNG state (the run's, the training env's, the eval env's), each log
+file's length and the SHA-256 of those bytes, the train.csv window being averaged, the format
+version and a SHA-256 of every tensor and of that JSON. ckformat.py checks that JSON field by
+field and migrates format 1. It is written through a temporary file, fsync and rename, so the
 previous checkpoint stays in place until the new one is complete.
 
 Checkpoints are taken at episode boundaries, just after the training env was reset: the env's
@@ -26,17 +27,15 @@ import jax
 import numpy as np
 
 from ermrl.core import results
-from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.config import RunConfig, from_dict, to_dict
-from ermrl.core.errors import RunDirError
-from ermrl.training.logwindow import MOVED, LogWindow
+from ermrl.core.folder import Folder
+from ermrl.training import ckformat
+from ermrl.training.ckformat import FORMAT as FORMAT  # the format is ckformat's; callers name
+from ermrl.training.ckformat import CheckpointError as CheckpointError  # them checkpoint.X
+from ermrl.training.ckformat import make_rng as make_rng
+from ermrl.training.logwindow import LogWindow
 
-FORMAT = 1
 FILENAME = results.CHECKPOINT
-
-
-class CheckpointError(RunDirError):
-    pass
 
 
 # -- nested component state <-> (flat tensors, JSON) -------------------------------------------
@@ -89,12 +88,6 @@ def rng_state(gen: np.random.Generator) -> dict[str, Any]:
     return gen.bit_generator.state
 
 
-def make_rng(state: dict[str, Any]) -> np.random.Generator:
-    gen = np.random.Generator(getattr(np.random, state["bit_generator"])())
-    gen.bit_generator.state = state
-    return gen
-
-
 # -- the file ----------------------------------------------------------------------------------
 def _digest(arrays: dict[str, np.ndarray], meta: dict[str, Any]) -> str:
     h = hashlib.sha256(json.dumps(meta, sort_keys=True).encode())
@@ -110,7 +103,7 @@ def write(run_dir: Path, arrays: dict[str, np.ndarray], meta: dict[str, Any]) ->
 
     arrays = {k: np.asarray(v, order="C") for k, v in arrays.items()}
     header = json.dumps({"format": FORMAT, "meta": meta, "sha256": _digest(arrays, meta)})
-    write_bytes_atomic(run_dir / FILENAME, save(arrays, metadata={"ermrl": header}))
+    Folder(run_dir).write(FILENAME, save(arrays, metadata={"ermrl": header}))
 
 
 def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -131,13 +124,13 @@ def read(run_dir: Path) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
     except (SafetensorError, KeyError, ValueError, OSError) as e:
         raise CheckpointError(f"'{path}' is truncated or corrupt ({type(e).__name__}: "
                               f"{str(e)[:80]}); delete it to start the run again") from None
-    if not isinstance(version, int) or version > FORMAT:
-        raise CheckpointError(f"'{path}' has format {version}; this ermrl reads up to format "
-                              f"{FORMAT}: upgrade ermrl to resume it")
+    if not isinstance(version, int) or isinstance(version, bool) or version > FORMAT:
+        raise CheckpointError(f"'{path}' has format {str(version)[:20]}; this ermrl reads "
+                              f"formats 1 to {FORMAT}: upgrade ermrl to resume it")
     if not isinstance(meta, dict) or _digest(arrays, meta) != top.get("sha256"):
         raise CheckpointError(f"'{path}' is corrupt (its checksum does not match its contents); "
                               "delete it to start the run again")
-    return arrays, meta
+    return arrays, {**ckformat.migrate(version, meta), "format": version}
 
 
 # -- the state a run continues from ------------------------------------------------------------
@@ -167,8 +160,9 @@ class Snapshot:
     """The --record-states steps still to come."""
     window: LogWindow
     """The train.csv row being gathered."""
-    logs: dict[str, int]
-    """Byte offsets of eval.csv and train.csv: a resumed run truncates them there."""
+    logs: dict[str, dict[str, Any]]
+    """eval.csv's and train.csv's length and digest (CsvLog.mark): a resumed run checks them,
+    then truncates each log there."""
 
 
 def save(run_dir: Path, cfg: RunConfig, dims: tuple[int, int], snap: Snapshot) -> None:
@@ -191,26 +185,13 @@ def load(arrays: dict[str, np.ndarray], meta: dict[str, Any], agent_template: An
     """The Snapshot a checkpoint's (tensors, meta) hold; the agent's leaves are checked against
     a freshly initialised state of the same learner."""
     comp = join(meta["components"], arrays)
-    _hand_on_window(meta["window"], comp)
+    ckformat.migrate_components(meta["format"], meta["window"], comp)
     return Snapshot(
         step=meta["step"], agent=restore_pytree(agent_template, arrays, "agent"),
         replay=comp["replay"], explorer=comp["explorer"], obs=comp["obs"], rng=meta["rng"],
         env_rng=meta["env_rng"], eval_env_rng=meta["eval_env_rng"], episodes=meta["episodes"],
         last_eval=meta["last_eval"], to_record=meta["to_record"],
         window=LogWindow.restore(meta["window"], arrays), logs=meta["logs"])
-
-
-def _hand_on_window(window: dict[str, Any], comp: dict[str, Any]) -> None:
-    """A checkpoint written before the components kept their own train.csv window holds it in
-    the loop's: give AN2N its key count and similarities and ERM's replay its batches' key
-    shares, so the resumed run writes the row it would have."""
-    if not any(k in window for k in MOVED):
-        return
-    if isinstance(comp["explorer"], dict) and "memory" in comp["explorer"]:  # AN2N
-        comp["explorer"].setdefault("window", {"key_gen": window.get("key_gen", 0),
-                                               "sims": window.get("sims", [])})
-    if isinstance(comp["replay"], dict) and {"key", "non"} <= set(comp["replay"]):  # ERM
-        comp["replay"].setdefault("window", {"key_batch": window.get("key_batch", [])})
 
 
 def saved_step(run_dir: Path) -> str:
@@ -249,6 +230,7 @@ def load_for(run_dir: Path, cfg: RunConfig, obs_dim: int, act_dim: int) -> tuple
     if results.is_done(run_dir):
         raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
     arrays, meta = read(run_dir)
+    ckformat.check(meta, cfg.total_steps, Path(run_dir) / FILENAME)
     ours = results.comparable(to_dict(cfg))
     theirs = results.comparable(meta.get("config", {}))
     if ours != theirs:
@@ -259,4 +241,5 @@ def load_for(run_dir: Path, cfg: RunConfig, obs_dim: int, act_dim: int) -> tuple
     if meta.get("dims") != [obs_dim, act_dim]:
         raise CheckpointError(f"the checkpoint's spaces (obs, act) = {meta.get('dims')} differ "
                               f"from the env's ({obs_dim}, {act_dim}): was the env changed?")
+    ckformat.check_logs(run_dir, meta)
     return arrays, meta

@@ -15,9 +15,6 @@ import numpy as np
 from ermrl.core.types import Explorer, Replay
 
 SAVED = ("update_steps", "returns", "t_start")
-# Fields a format-1 checkpoint may hold here that a component keeps itself (AN2N: key_gen,
-# sims; ERM's replay: key_batch): checkpoint.load hands them on, so such checkpoints resume.
-MOVED = ("key_batch", "key_gen", "sims")
 
 
 @dataclass
@@ -58,7 +55,7 @@ class LogWindow:
         return row
 
     def state(self) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-        """(JSON-able fields, arrays) for a checkpoint; the format checkpoints have always had."""
+        """(JSON-able fields, arrays) for a checkpoint."""
         stacked = self.stacked()
         meta = {k: getattr(self, k) for k in SAVED} | {"metric_names": sorted(stacked)}
         return meta, {f"window/metrics/{k}": np.asarray(v) for k, v in stacked.items()}

@@ -22,6 +22,7 @@ from ermrl.core import results
 from ermrl.core.checks import validate
 from ermrl.core.config import RANDOM, RunConfig, to_dict
 from ermrl.core.errors import ConfigError, Stopped, WriteError
+from ermrl.core.folder import Folder
 from ermrl.core.progress import Progress
 from ermrl.core.threads import held_core
 from ermrl.core.types import Explorer, Replay
@@ -40,7 +41,9 @@ def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
         return None
     from tensorboardX import SummaryWriter
 
-    return SummaryWriter(str(run_dir / "tb"))
+    # tensorboardX opens its event files by path: the folder is made (or checked not to be a
+    # link) here, and the event file's name is new at each start (time and host).
+    return SummaryWriter(str(Folder(run_dir).sub("tb").make().path))
 
 
 class Run:
@@ -60,6 +63,8 @@ class Run:
                 raise ConfigError("--tensorboard needs the tensorboard extra: "
                                   "pip install 'ermrl[tensorboard]'") from None
         self.cfg, self.run_dir = cfg, cfg.run_dir()
+        if resume:
+            results.check_writable(self.run_dir)
         env, eval_env = make_env(cfg.env, cfg.max_episode_steps), make_env(cfg.env,
                                                                            cfg.max_episode_steps)
         obs_dim, act_dim = env_dims(env)
@@ -92,9 +97,10 @@ class Run:
         else:
             offsets = self.resume_from(checkpoint.load(*saved, e.state))
             results.record_resume(self.run_dir, e.t)
-        self.eval_log = results.CsvLog(self.run_dir / results.EVAL,
+        folder = Folder(self.run_dir)
+        self.eval_log = results.CsvLog(folder, results.EVAL,
                                        results.eval_columns(cfg.eval_episodes), offsets["eval"])
-        self.train_log = results.CsvLog(self.run_dir / results.TRAIN, self._train_columns(),
+        self.train_log = results.CsvLog(folder, results.TRAIN, self._train_columns(),
                                         offsets["train"])
         self.tb = _tensorboard(cfg, self.run_dir)
         self.started = (time.monotonic(), e.t, len(results.read_config(self.run_dir)
@@ -145,13 +151,13 @@ class Run:
             obs=np.asarray(e.obs), rng=checkpoint.rng_state(e.rng), env_rng=e.env_rng,
             eval_env_rng=checkpoint.rng_state(e.eval_env.unwrapped.np_random),
             episodes=e.episodes, last_eval=self.last_eval, to_record=self.to_record,
-            window=e.window, logs={"eval": self.eval_log.tell(), "train": self.train_log.tell()})
+            window=e.window, logs={"eval": self.eval_log.mark(), "train": self.train_log.mark()})
 
     def resume_from(self, snap: checkpoint.Snapshot) -> dict[str, int]:
         """Put this freshly built run into a checkpoint's state; returns the logs' offsets."""
         self.engine.restore(snap)
         self.last_eval, self.to_record = snap.last_eval, snap.to_record
-        return snap.logs
+        return {k: v["bytes"] for k, v in snap.logs.items()}
 
     def checkpoint(self, t: int) -> None:
         e = self.engine
@@ -184,7 +190,7 @@ class Run:
         if done:
             results.mark_done(self.run_dir)
             if not self.cfg.keep_checkpoint:
-                (self.run_dir / checkpoint.FILENAME).unlink(missing_ok=True)
+                Folder(self.run_dir).remove(checkpoint.FILENAME)
         if self.tb is not None:
             self.tb.close()
         self.lock.release()
@@ -210,6 +216,7 @@ def resume(run_dir: Path, cpu: int | str | None = None,
     """Continue a stopped or killed run from its last checkpoint (`ermrl resume`), optionally
     held to another core than it had. A 'module:Class' env in the folder's config.json is
     imported only if `allow_import` names its module: the folder may be anyone's."""
+    results.check_writable(Path(run_dir))  # before the folder's files are believed
     cfg = checkpoint.config_of(Path(run_dir))  # the folder's own fields first, then the import
     check_import(cfg.env, allow_import, f"'{Path(run_dir) / results.CONFIG}'")
     return run(dataclasses.replace(cfg, cpu=cpu) if cpu is not None else cfg, resume=True)

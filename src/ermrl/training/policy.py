@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from ermrl.core.atomic import write_bytes_atomic
 from ermrl.core.errors import RunDirError
+from ermrl.core.folder import Folder
 
 FILENAME = "policy.safetensors"
 
@@ -35,7 +35,7 @@ def save_policy(path: Path, actor_params: Any, *, algo: str, act_dim: int,
         tensors[f"layer{i}.bias"] = np.ascontiguousarray(b, np.float32)
     meta = {"format": "ermrl-policy-1", "algo": algo, "act_dim": str(act_dim),
             "action_low": json.dumps(action_low), "action_high": json.dumps(action_high)}
-    write_bytes_atomic(path, save(tensors, metadata=meta))
+    Folder(path.parent).write(path.name, save(tensors, metadata=meta))
 
 
 class NumpyPolicy:

@@ -8,6 +8,7 @@ import numpy as np
 
 from ermrl.core import results
 from ermrl.core.config import RunConfig, to_dict
+from ermrl.core.folder import Folder
 from ermrl.training.envs import env_dims, make_env
 from ermrl.training.evaluate import episode_returns, evaluate
 
@@ -25,7 +26,7 @@ def run_random(cfg: RunConfig) -> Path:
         results.write_config(run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim, act_dim)
         rng = np.random.default_rng(cfg.seed)
         env.reset(seed=cfg.seed + 100)
-        log = results.CsvLog(run_dir / results.EVAL, results.eval_columns(cfg.eval_episodes))
+        log = results.CsvLog(Folder(run_dir), results.EVAL, results.eval_columns(cfg.eval_episodes))
         with log:
             for t in [*range(0, cfg.total_steps, cfg.eval_every), cfg.total_steps]:
                 eps = evaluate(env, lambda o: rng.uniform(-1.0, 1.0, act_dim), cfg.eval_episodes)

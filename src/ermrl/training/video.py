@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ermrl.core.errors import ConfigError, EnvError
+from ermrl.core.folder import Folder
 
 FORMATS = (".mp4", ".gif")
 
@@ -74,34 +75,29 @@ def _render(env, env_id: str) -> np.ndarray:
     return frame
 
 
-def write(path: Path, images: list[np.ndarray], fps: float) -> None:
-    """Atomically: a temporary file beside the target, then a rename."""
+def write(out: Folder, name: str, images: list[np.ndarray], fps: float) -> None:
+    """Encoded in a private temporary folder (imageio's writers need a path), then written into
+    `out` whole through the folder module."""
     import imageio.v3 as iio
 
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        if path.suffix.lower() == ".gif":
-            iio.imwrite(tmp, np.stack(images), extension=".gif", duration=1000 / fps, loop=0)
+    suffix = Path(name).suffix.lower()
+    with tempfile.TemporaryDirectory(prefix="ermrl-video-") as tmp:
+        path = Path(tmp) / f"clip{suffix}"
+        if suffix == ".gif":
+            iio.imwrite(path, np.stack(images), extension=".gif", duration=1000 / fps, loop=0)
         else:
-            iio.imwrite(tmp, np.stack(images), plugin="FFMPEG", fps=fps, codec="libx264",
+            iio.imwrite(path, np.stack(images), plugin="FFMPEG", fps=fps, codec="libx264",
                         macro_block_size=1)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        out.write(name, path.read_bytes())
 
 
-
-def filmstrip(path: Path, images: list[np.ndarray], n: int = 8) -> None:
+def filmstrip(out: Folder, name: str, images: list[np.ndarray], n: int = 8) -> None:
     """n frames side by side as one PNG: the stand-in where no ffmpeg is installed."""
     import io
 
     import matplotlib.image as mpimg
 
-    from ermrl.core.atomic import write_bytes_atomic
-
     pick = [images[round(i)] for i in np.linspace(0, len(images) - 1, min(n, len(images)))]
     buf = io.BytesIO()
     mpimg.imsave(buf, np.concatenate(pick, axis=1), format="png")
-    write_bytes_atomic(path, buf.getvalue())
+    out.write(name, buf.getvalue())
