@@ -127,9 +127,9 @@ def paper_update(algo: str) -> tuple:  # type: ignore[type-arg]
     import jax
     import numpy as np
 
-    from ermrl.algos import make_agent
     from ermrl.core.config import RunConfig
     from ermrl.core.types import Batch
+    from ermrl.training.kinds import make_agent
 
     B, d, a = 100, 17, 6
     agent = make_agent(RunConfig(algo=algo), d, a)

@@ -22,7 +22,7 @@ from ermrl.core.config import (
 )
 from ermrl.explore import AN2N, ExploreSettings, make_explorer
 from ermrl.replay import DualReplay, ReplaySettings, make_replay
-from ermrl.training import loop
+from ermrl.training import kinds, loop
 from helpers import tiny
 
 
@@ -119,19 +119,20 @@ def test_settings_groups_a_run_does_not_read_do_not_change_it(tmp_path, kw):
     """groups_read is what lets a sweep skip a finished run after an unrelated default changed
     (an2n's gate for a plain SAC run): it must not leave out a group the run reads."""
     cfg = tiny(tmp_path / "a", env="Pendulum-v1", total_steps=500, **kw)
-    unread = set(SETTINGS_GROUPS) - cfg.groups_read
-    assert unread and cfg.groups_read <= set(SETTINGS_GROUPS)
+    groups_read = kinds.groups_read(cfg)
+    unread = set(SETTINGS_GROUPS) - groups_read
+    assert unread and groups_read <= set(SETTINGS_GROUPS)
     other = dataclasses.replace(cfg, out=tmp_path / "b", **{g: OTHER_GROUPS[g] for g in unread})
-    assert results.comparable(to_dict(other)) == results.comparable(to_dict(cfg))
+    assert kinds.comparable(to_dict(other)) == kinds.comparable(to_dict(cfg))
     a, b = loop.run(cfg), loop.run(other)
     assert (a / "eval.csv").read_bytes() == (b / "eval.csv").read_bytes()
     if kw["algo"] != "random":
         cols = [c for c in read(a / "train.csv")[0] if c != "steps_per_sec"]
         ta, tb = read(a / "train.csv"), read(b / "train.csv")
         assert [[r[c] for c in cols] for r in ta] == [[r[c] for c in cols] for r in tb]
-    read_one = dataclasses.replace(cfg, **{g: OTHER_GROUPS[g] for g in cfg.groups_read})
-    if cfg.groups_read:  # and a group it reads does count
-        assert results.comparable(to_dict(read_one)) != results.comparable(to_dict(cfg))
+    read_one = dataclasses.replace(cfg, **{g: OTHER_GROUPS[g] for g in groups_read})
+    if groups_read:  # and a group it reads does count
+        assert kinds.comparable(to_dict(read_one)) != kinds.comparable(to_dict(cfg))
 
 
 def test_truncation_stores_final_observation_and_bootstraps(tmp_path):

@@ -121,12 +121,17 @@ def test_cpu_auto_takes_a_core_no_other_run_holds(tmp_path):
     assert json.loads((tmp_path / "first" / "config.json").read_text())["config"]["cpu"] == "auto"
 
 
-def test_one_list_of_algorithm_names():
-    """config.Algo is the registry: every learner it names has an implementation, and the report
-    orders the rows by it."""
-    from ermrl.algos import REGISTRY
-    from ermrl.core.config import LEARNERS, RANDOM
+def test_the_clis_vocabulary_is_the_declarations():
+    """The names tyro offers (config's Literals) are those the packages declare, no more."""
+    from typing import get_args
+
+    from ermrl.algos import ALGOS
+    from ermrl.core.config import LEARNERS, RANDOM, ExploreKind, ReplayKind
+    from ermrl.explore import EXPLORERS
+    from ermrl.replay import REPLAYS
     from ermrl.reports.report import ALGO_ORDER
 
-    assert set(REGISTRY) == set(LEARNERS) and RANDOM not in LEARNERS
+    assert list(ALGOS) == list(LEARNERS) and RANDOM not in LEARNERS
+    assert set(get_args(ReplayKind)) == set(REPLAYS)
+    assert set(get_args(ExploreKind)) == set(EXPLORERS)
     assert (RANDOM, *LEARNERS) == ALGO_ORDER

@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ermrl.algos import make_agent
 from ermrl.algos.common import critic_loss, huber, mse
 from ermrl.core.config import CERConfig, EREConfig, RunConfig
 from ermrl.core.errors import NonFiniteError
@@ -31,6 +30,7 @@ from ermrl.replay import (
     uniform,
 )
 from ermrl.replay.sumtree import MinTree, SumTree
+from ermrl.training.kinds import make_agent
 
 
 def tagged(capacity, n):

@@ -1,16 +1,11 @@
-"""Algorithm registry: name -> make(LearnerSettings, obs_dim, act_dim) -> Agent."""
+"""The algorithms, each declared once by its `SPEC` (spec.py): name -> AlgoSpec."""
 
 from __future__ import annotations
 
 from ermrl.algos import ddpg, sac, td3
 from ermrl.algos.common import Agent, LearnerSettings
-from ermrl.core.config import RunConfig
+from ermrl.algos.spec import AlgoSpec
 
-REGISTRY = {"ddpg": ddpg.make, "td3": td3.make, "sac": sac.make}
+ALGOS: dict[str, AlgoSpec] = {s.name: s for s in (ddpg.SPEC, td3.SPEC, sac.SPEC)}
 
-
-def make_agent(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
-    return REGISTRY[cfg.algo](LearnerSettings.of(cfg), obs_dim, act_dim)
-
-
-__all__ = ["REGISTRY", "Agent", "LearnerSettings", "make_agent"]
+__all__ = ["ALGOS", "Agent", "AlgoSpec", "LearnerSettings"]

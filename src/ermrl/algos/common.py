@@ -156,9 +156,10 @@ class LearnerSettings(NamedTuple):
     sac: SACConfig = SACConfig()
 
     @classmethod
-    def of(cls, cfg: RunConfig) -> LearnerSettings:
-        return cls(cfg.hidden_sizes, cfg.lr, cfg.gamma, cfg.tau, cfg.critic_loss, cfg.lap,
-                   cfg.td3, cfg.sac)
+    def of(cls, cfg: RunConfig, critic_loss: str = "mse") -> LearnerSettings:
+        """`critic_loss`: the one cfg's replay asks for (training.kinds.critic_loss)."""
+        return cls(cfg.hidden_sizes, cfg.lr, cfg.gamma, cfg.tau, critic_loss, cfg.lap, cfg.td3,
+                   cfg.sac)
 
 
 def make_critic_loss(s: LearnerSettings) -> CriticLoss:

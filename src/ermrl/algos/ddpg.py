@@ -30,6 +30,7 @@ from ermrl.algos.common import (
     td_target,
 )
 from ermrl.algos.networks import Actor, Critic
+from ermrl.algos.spec import AlgoSpec
 
 
 class DDPGState(flax.struct.PyTreeNode):
@@ -86,3 +87,6 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
 
     return bundle("ddpg", False, init, update, act, behaviour, q, lambda s: s.actor,
                   lambda s: s.critic, ("critic_loss", "actor_loss", "q_mean"))
+
+
+SPEC = AlgoSpec("ddpg", make, group=None, critics=1)

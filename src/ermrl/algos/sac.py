@@ -32,6 +32,7 @@ from ermrl.algos.common import (
     td_target,
 )
 from ermrl.algos.networks import Critic, GaussianActor, squashed_log_prob
+from ermrl.algos.spec import AlgoSpec
 
 
 class SACState(flax.struct.PyTreeNode):
@@ -124,3 +125,6 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     names = ("critic_loss", "actor_loss", "q_mean", "alpha", "alpha_loss", "entropy")
     return bundle("sac", True, init, update, act, behaviour, q, lambda s: s.actor,
                   lambda s: s.critic, names, () if auto else ("alpha_loss",))
+
+
+SPEC = AlgoSpec("sac", make, group="sac", critics=2, actor_outputs=2)

@@ -29,6 +29,7 @@ from ermrl.algos.common import (
     td_target,
 )
 from ermrl.algos.networks import Actor, Critic
+from ermrl.algos.spec import AlgoSpec
 
 
 class TD3State(flax.struct.PyTreeNode):
@@ -112,3 +113,6 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     return bundle("td3", False, init, update, act, behaviour, q, lambda s: s.actor,
                   lambda s: s.critic, ("critic_loss", "actor_loss", "q_mean"),
                   skipped_metrics=("actor_loss",))
+
+
+SPEC = AlgoSpec("td3", make, group="td3", critics=2)

@@ -43,10 +43,6 @@ def validate(cfg: RunConfig) -> None:
            "must be below --sac.log-std-max")
     _check(c.algo != RANDOM or (c.replay, c.explore) == VARIANTS["base"], "algo",
            "random acts uniformly at random: it takes no --replay, --explore or --erm")
-    _check(not (c.replay == "erm" and c.explore != "an2n"), "replay",
-           "erm needs --explore an2n: without AN2N no transition is key (use --erm for both)")
-    _check(not (c.replay == "cer" and c.cer.total == "bs" and c.batch_size < 2), "batch_size",
-           "must be >= 2 with --replay cer (one row is the newest transition)")
     _check_cpu(c.cpu)
 
 

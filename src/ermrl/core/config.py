@@ -39,8 +39,9 @@ from ermrl.core.settings import (
     TD3Config,
 )
 
-# The one list of algorithm names: the CLI (through Algo), grids, the report and plots read it, and
-# algos.REGISTRY must hold a learner of each (a test checks).
+# The CLI's vocabulary of kinds (tyro offers these choices); each is declared, with what it
+# does, in its own package (algos.ALGOS, replay.REPLAYS, explore.EXPLORERS; a test checks they
+# agree).
 Algo = Literal["ddpg", "td3", "sac", "random"]
 RANDOM = "random"  # the paper's Random row: evaluation of the uniform random policy, no learner
 SETTINGS_GROUPS = ("td3", "sac", "erm", "an2n", "per", "lap", "ere", "cer")  # RunConfig's nested ones
@@ -160,39 +161,6 @@ class RunConfig:
     lap: LAPConfig = field(default_factory=LAPConfig)
     ere: EREConfig = field(default_factory=EREConfig)
     cer: CERConfig = field(default_factory=CERConfig)
-
-    @property
-    def critic_loss(self) -> Literal["mse", "huber", "pal"]:
-        """LAP trains its critics with a Huber loss and PAL with its own; every other replay
-        with (importance-weighted) squared TD error."""
-        erm_lap = self.replay == "erm" and self.erm.within_buffer == "lap"
-        return "huber" if erm_lap else {"lap": "huber", "pal": "pal"}.get(  # type: ignore[return-value]
-            self.replay, "mse")
-
-    @property
-    def updates_per_episode(self) -> bool:
-        """ERE's paper mode: the updates of an episode all run when it ends."""
-        return self.replay == "ere" and self.ere.mode == "episodic"
-
-    @property
-    def groups_read(self) -> frozenset[str]:
-        """The settings groups (td3, sac, erm, ...) this run's numbers depend on. The others are
-        recorded in config.json but compared nowhere, so a run made before one of their defaults
-        changed still counts as the same run (a sweep's skip, a resume's check)."""
-        if self.algo == RANDOM:
-            return frozenset()
-        g = {self.algo} & {"td3", "sac"}
-        if self.replay == "erm" or self.explore == "an2n":
-            g.add("erm")  # AN2N's key schedule (prt_start, prt_end) lives in erm
-        if self.explore == "an2n":
-            g.add("an2n")
-        within = self.erm.within_buffer if self.replay == "erm" else None
-        if self.replay == "per" or within == "per" or (self.replay == "cer" and self.cer.base == "per"):
-            g.add("per")
-        if self.replay in ("lap", "pal") or within == "lap":
-            g.add("lap")
-        g |= {self.replay} & {"ere", "cer"}
-        return frozenset(g)
 
     @property
     def variant(self) -> str:

@@ -18,6 +18,7 @@ import hashlib
 import io
 import json
 import math
+from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -25,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ermrl.core import reading
-from ermrl.core.config import SETTINGS_GROUPS, from_dict, to_dict
+from ermrl.core.config import SETTINGS_GROUPS, RunConfig, from_dict, to_dict
 from ermrl.core.errors import RunDirError
 from ermrl.core.folder import Folder
 from ermrl.core.locks import LOCK as LOCK  # a run folder's LOCK is part of its format: callers
@@ -42,14 +43,16 @@ PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every
                 "keep_checkpoint", "cpu")
 
 
-def comparable(config: dict[str, Any]) -> dict[str, Any]:
+def comparable(config: dict[str, Any],
+               groups_read: Callable[[RunConfig], frozenset[str]]) -> dict[str, Any]:
     """The fields that decide a run's numbers. A config written before a settings group existed
     gets that group's defaults, which is what it ran with; the groups the run does not read
-    (RunConfig.groups_read: SAC's for a TD3 run, AN2N's for plain replay) are left out."""
+    (`groups_read`, training.kinds': SAC's for a TD3 run, AN2N's for plain replay) are left
+    out."""
     with contextlib.suppress(TypeError, ValueError):  # else compared as written
         cfg = from_dict(config)
-        config = {k: v for k, v in to_dict(cfg).items()
-                  if k not in SETTINGS_GROUPS or k in cfg.groups_read}
+        read = groups_read(cfg)
+        config = {k: v for k, v in to_dict(cfg).items() if k not in SETTINGS_GROUPS or k in read}
     return {k: v for k, v in config.items() if k not in PRESENTATION}
 PACKAGES = ("ermrl", "jax", "jaxlib", "flax", "optax", "gymnasium", "mujoco", "numpy")
 

@@ -3,9 +3,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import NamedTuple
 
 from ermrl.core.config import AN2NConfig, ERMConfig, RunConfig
+from ermrl.core.errors import ConfigError
 from ermrl.core.types import Explorer
 from ermrl.explore.an2n import AN2N, KeyGate, RunningMean
 from ermrl.explore.noise import GaussianNoise, PolicySample, Stateless
@@ -26,20 +29,48 @@ class ExploreSettings(NamedTuple):
         return cls(cfg.explore, cfg.an2n, cfg.erm, cfg.expl_noise, cfg.gamma)
 
 
+@dataclass(frozen=True)
+class ExplorerSpec:
+    """One --explore kind, declared once: how to build it and the settings groups it reads
+    (what a resume and a sweep's skip compare)."""
+
+    name: str
+    make: Callable[[ExploreSettings, int, bool], Explorer]
+    """(settings, obs_dim, stochastic policy) -> the explorer."""
+    groups: frozenset[str] = frozenset()
+
+
+EXPLORERS: dict[str, ExplorerSpec] = {spec.name: spec for spec in (
+    # the baseline: SAC's own policy sample when the policy is stochastic, else Gaussian noise
+    ExplorerSpec("gaussian", lambda s, obs_dim, stochastic: PolicySample() if stochastic
+                 else GaussianNoise(s.expl_noise)),
+    # its key schedule (prt_start, prt_end) lives in the erm group
+    ExplorerSpec("an2n", lambda s, obs_dim, stochastic: AN2N(s.an2n, s.erm, obs_dim, stochastic,
+                                                             s.gamma),
+                 frozenset({"erm", "an2n"})),
+)}
+
+
+def explorer_spec(name: str) -> ExplorerSpec:
+    if name not in EXPLORERS:
+        raise ConfigError(f"no explorer '{name}'; the explorers are {', '.join(EXPLORERS)}")
+    return EXPLORERS[name]
+
+
 def make_explorer(s: ExploreSettings, obs_dim: int, stochastic: bool) -> Explorer:
-    """AN2N, or the baseline: SAC's own policy sample when `stochastic`, else Gaussian noise."""
-    if s.explore == "an2n":
-        return AN2N(s.an2n, s.erm, obs_dim, stochastic, s.gamma)
-    return PolicySample() if stochastic else GaussianNoise(s.expl_noise)
+    return explorer_spec(s.explore).make(s, obs_dim, stochastic)
 
 
 __all__ = [
     "AN2N",
+    "EXPLORERS",
     "ExploreSettings",
+    "ExplorerSpec",
     "GaussianNoise",
     "KeyGate",
     "PolicySample",
     "RunningMean",
     "Stateless",
+    "explorer_spec",
     "make_explorer",
 ]

@@ -35,9 +35,6 @@ def linear(n: int, b: int, rng: np.random.Generator) -> np.ndarray:
     return rng.integers(0, n, size=(2, b)).min(axis=0)
 
 
-SAMPLERS: dict[str, RankFn] = {"uniform": uniform, "linear": linear}
-
-
 class Sampler(Protocol):
     """What a SingleReplay needs of its sampler."""
 

@@ -20,6 +20,7 @@ from ermrl.replay import (
     ere_replay,
     erm_replay,
     sampler,
+    sampler_spec,
 )
 from ermrl.sb3.adapter import PRIORITISED_ALGOS, ErmrlReplayBuffer
 
@@ -43,7 +44,7 @@ class ERMReplayBuffer(ErmrlReplayBuffer):
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, erm: ERMConfig) -> Any:
         self.erm = erm
-        if self.erm.within_buffer in ("per", "lap"):
+        if sampler_spec(self.erm.within_buffer).prioritised:
             raise ValueError(f"ERMReplayBuffer: within_buffer={self.erm.within_buffer!r} needs an "
                              "algorithm that explores with AN2N and applies priorities at once, "
                              "which ermrl.sb3 has not; ermrl's own loop has it (ermrl train --erm "
@@ -138,8 +139,8 @@ class CERReplayBuffer(ErmrlReplayBuffer):
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, cer: CERConfig) -> Any:
         c = self.cer = cer
-        if c.base == "per":
-            raise ValueError("CERReplayBuffer: base='per' is not offered for SB3; use "
+        if sampler_spec(c.base).prioritised:
+            raise ValueError(f"CERReplayBuffer: base={c.base!r} is not offered for SB3; use "
                              "base='uniform' or 'linear'")
         return CombinedReplay(SingleReplay(Storage(capacity, obs_dim, act_dim),
                                            sampler(c.base, capacity, ReplaySettings(cer=c))),

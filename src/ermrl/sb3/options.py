@@ -15,9 +15,9 @@ import re
 from collections.abc import Iterable
 from typing import Any
 
-from ermrl.core.checks import validate
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
+from ermrl.training import kinds
 
 # RunConfig's names for the options ermrl.sb3 spells otherwise (the rest are spelt alike).
 RUN_FIELD = {"total_timesteps": "total_steps", "n_steps": "n_step"}
@@ -87,7 +87,7 @@ def check_like_cli(owner: str, **options: Any) -> None:
     if fields.get("replay") == "erm":
         fields.setdefault("explore", "an2n")
     try:
-        validate(RunConfig(**fields))
+        kinds.validate(RunConfig(**fields))
     except ConfigError as e:
         raise OptionError(_sb3_words(owner, str(e))) from None
 

@@ -19,7 +19,6 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ermrl.core.checks import validate
 from ermrl.core.config import LEARNERS, RANDOM, VARIANT_NAME, VARIANTS, RunConfig, from_dict, to_dict
 from ermrl.core.errors import ConfigError
 from ermrl.core.fields import SEED
@@ -181,6 +180,8 @@ def expand(grid: Grid, out: Path, max_runs: int = MAX_RUNS) -> list[RunConfig]:
                   for e in grid.envs]
     cells += [(v, dict(algo=a, env=e, seed=s)) for s in grid.seeds for e in grid.envs
               for a in grid.algos for v in grid.variants]
+    from ermrl.training.kinds import validate  # the kinds' own checks too
+
     cfgs = []
     for v, cell in cells:
         settings, at = per_variant[v]

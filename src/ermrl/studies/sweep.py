@@ -47,8 +47,10 @@ def plan(cfgs: list[RunConfig], redo_damaged: bool = False) -> Plan:
             p.redo.append(cfg)
             p.todo.append(cfg)
             continue
-        stored = results.comparable(results.read_config(d)["config"])
-        wanted = results.comparable(to_dict(cfg))
+        from ermrl.training import kinds  # JAX, once a finished run is there to compare
+
+        stored = kinds.comparable(results.read_config(d)["config"])
+        wanted = kinds.comparable(to_dict(cfg))
         if stored != wanted:
             diff = sorted(k for k in wanted if stored.get(k) != wanted[k])
             raise RunDirError(f"'{d}' holds a run with other settings ({', '.join(diff)}); "

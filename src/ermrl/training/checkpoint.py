@@ -29,7 +29,7 @@ import numpy as np
 from ermrl.core import results
 from ermrl.core.config import RunConfig, from_dict, to_dict
 from ermrl.core.folder import Folder
-from ermrl.training import ckformat
+from ermrl.training import ckformat, kinds
 from ermrl.training.ckformat import FORMAT as FORMAT  # the format is ckformat's; callers name
 from ermrl.training.ckformat import CheckpointError as CheckpointError  # them checkpoint.X
 from ermrl.training.ckformat import make_rng as make_rng
@@ -231,8 +231,8 @@ def load_for(run_dir: Path, cfg: RunConfig, obs_dim: int, act_dim: int) -> tuple
         raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
     arrays, meta = read(run_dir)
     ckformat.check(meta, cfg.total_steps, Path(run_dir) / FILENAME)
-    ours = results.comparable(to_dict(cfg))
-    theirs = results.comparable(meta.get("config", {}))
+    ours = kinds.comparable(to_dict(cfg))
+    theirs = kinds.comparable(meta.get("config", {}))
     if ours != theirs:
         diff = sorted(k for k in set(ours) | set(theirs) if ours.get(k) != theirs.get(k))
         raise CheckpointError(f"the checkpoint in '{run_dir}' was written with other settings "

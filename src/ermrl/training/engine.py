@@ -18,13 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ermrl.algos import make_agent
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import NonFiniteError
 from ermrl.core.types import Explorer, Replay, Sample, Transition
 from ermrl.explore import ExploreSettings, make_explorer
 from ermrl.replay import ReplaySettings, make_replay
-from ermrl.training import checkpoint
+from ermrl.training import checkpoint, kinds
 from ermrl.training.evaluate import evaluate
 from ermrl.training.logwindow import LogWindow
 
@@ -40,7 +39,8 @@ class Engine:
                  replay: Replay | None = None, explorer: Explorer | None = None,
                  hint: Callable[[], str] = lambda: "") -> None:
         self.cfg, self.env, self.eval_env, self.act_dim, self.hint = cfg, env, eval_env, act_dim, hint
-        self.agent = make_agent(cfg, obs_dim, act_dim)
+        self.agent = kinds.make_agent(cfg, obs_dim, act_dim)
+        self.per_episode = kinds.updates_per_episode(cfg)  # ERE's paper mode
         self.replay: Replay = make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg)) \
             if replay is None else replay  # `is None`, not `or`: an empty replay is falsy
         self.explorer: Explorer = explorer if explorer is not None else make_explorer(
@@ -126,7 +126,7 @@ class Engine:
         self.env_step(t)
         owed = t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
         if owed and (cfg.n_step == 1 or len(self.replay)):  # n-step: empty till a window fills
-            if cfg.updates_per_episode:
+            if self.per_episode:
                 self.pending_updates += cfg.updates_per_step
             else:
                 for _ in range(cfg.updates_per_step):

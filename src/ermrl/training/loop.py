@@ -19,14 +19,13 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ermrl.core import results
-from ermrl.core.checks import validate
 from ermrl.core.config import RANDOM, RunConfig, to_dict
 from ermrl.core.errors import ConfigError, Stopped, WriteError
 from ermrl.core.folder import Folder
 from ermrl.core.progress import Progress
 from ermrl.core.threads import held_core
 from ermrl.core.types import Explorer, Replay
-from ermrl.training import checkpoint, memory
+from ermrl.training import checkpoint, kinds, memory
 from ermrl.training.engine import Engine
 from ermrl.training.envs import action_bounds, check_import, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
@@ -199,7 +198,7 @@ class Run:
 def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
     """Train one run end to end (or continue it from its checkpoint); returns the run folder.
     `parts`: Run's `replay=` / `explorer=`, in place of the ones cfg names."""
-    validate(cfg)  # before held_core, which would take a bad --cpu as a failed write
+    kinds.validate(cfg)  # before held_core, which would take a bad --cpu as a failed write
     if cfg.algo == RANDOM:  # the paper's Random row: evaluation only, no learner
         from ermrl.training.random_policy import run_random
 

@@ -22,7 +22,9 @@ from pathlib import Path
 
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
+from ermrl.replay import ReplaySettings, replay_spec, sampler_spec
 from ermrl.replay.sumtree import level_sizes
+from ermrl.training import kinds
 
 GIB = 2**30
 RUNTIME = GIB // 2
@@ -40,27 +42,17 @@ def _tree(capacity: int) -> int:
     return 8 * sum(level_sizes(capacity))
 
 
-def _storages(cfg: RunConfig) -> tuple[list[int], str]:
-    """Each storage's capacity, and the sampler inside them."""
-    if cfg.replay != "erm":
-        base = cfg.cer.base if cfg.replay == "cer" else cfg.replay
-        return [cfg.buffer_size], base
-    e = cfg.erm
-    return ([e.key_capacity, e.non_capacity] if e.two_buffers else [e.non_capacity],
-            e.within_buffer)
-
-
 def estimate(cfg: RunConfig, obs_dim: int, act_dim: int) -> dict[str, int]:
     """Bytes by part, at the run's fullest."""
     row = 4 * (obs_dim + act_dim + 1) + 1 + (4 * obs_dim + 4 if cfg.n_step > 1 else 0)
-    capacities, within = _storages(cfg)
+    settings = ReplaySettings.of(cfg)
+    capacities, within = replay_spec(cfg.replay).storages(settings)
     filled = min(sum(capacities), cfg.total_steps) * row
     replay = filled * (3 if cfg.checkpoint_every else 1) + 8 * sum(capacities)
-    if within in ("per", "lap"):
-        trees = 2 if within == "per" and cfg.per.weight_norm == "buffer" else 1
-        replay += trees * sum(_tree(c) for c in capacities)
-    widths, critics = list(cfg.hidden_sizes), 1 if cfg.algo == "ddpg" else 2
-    params = (_mlp([obs_dim, *widths, act_dim * (2 if cfg.algo == "sac" else 1)])
+    replay += sampler_spec(within).trees(settings) * sum(_tree(c) for c in capacities)
+    spec = kinds.algo(cfg.algo)
+    widths, critics = list(cfg.hidden_sizes), spec.critics
+    params = (_mlp([obs_dim, *widths, act_dim * spec.actor_outputs])
               + critics * _mlp([obs_dim + act_dim, *widths, 1]))
     parts = {"replay": replay, "networks": params * 4 * 8,
              "batches": cfg.batch_size * (row + 4 * 4 * sum(widths) * (1 + 2 * critics))}
