@@ -1,5 +1,5 @@
 """DDPG: Lillicrap et al., "Continuous control with deep reinforcement learning", ICLR 2016,
-https://arxiv.org/abs/1509.02971, in the form of the ERM paper (Alg. 2, corrected; spec section 5).
+https://arxiv.org/abs/1509.02971, in the form of the ERM paper (Alg. 2, corrected; docs/method.md §7).
 
 Where this deviates from the paper:
 1. The ERM paper's settings, not the DDPG paper's: 2x256 ReLU for actor and critic with the action

@@ -1,10 +1,10 @@
 """SAC: Haarnoja et al., "Soft Actor-Critic Algorithms and Applications", 2018,
-https://arxiv.org/abs/1812.05905 (v2: twin critics, learned temperature; spec section 5).
+https://arxiv.org/abs/1812.05905 (v2: twin critics, learned temperature; docs/method.md §7).
 
 Where this deviates from the paper or common implementations:
 1. The ERM paper's unified settings: lr 1e-3 (actor, critics and temperature) and batch 100,
    where SAC uses 3e-4 and 256.
-2. The temperature loss is -log(alpha) * (log pi + H_target), as in SB3 and the spec, initial
+2. The temperature loss is -log(alpha) * (log pi + H_target), as in SB3, initial
    alpha 1; target entropy -dim(A).
 3. One update per step runs critic, then actor (against the just-updated critics), then
    temperature (with the actor step's log pi), then the soft target update; no target actor.

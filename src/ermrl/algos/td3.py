@@ -1,5 +1,5 @@
 """TD3: Fujimoto, van Hoof & Meger, "Addressing Function Approximation Error in Actor-Critic
-Methods", ICML 2018, https://arxiv.org/abs/1802.09477 (and spec section 5).
+Methods", ICML 2018, https://arxiv.org/abs/1802.09477 (and docs/method.md §7).
 
 Where this deviates from the paper or its reference code:
 1. Actions live in [-1, 1] (envs.py rescales), so max_action = 1 in every formula.

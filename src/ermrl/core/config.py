@@ -1,6 +1,6 @@
 """Typed, documented configuration. `tyro` turns `RunConfig` into the `ermrl train` CLI.
 
-Every default is the paper's (spec section 1 and 12) unless its docstring says otherwise. The resolved
+Every default is the paper's (docs/method.md §1) unless its docstring says otherwise. The resolved
 config is written to `config.json` in every run folder. Stdlib only; the settings groups live in
 settings.py, the constraint vocabulary in fields.py, and checks.py applies them.
 """

@@ -49,7 +49,7 @@ class SACConfig:
 
 @dataclass(frozen=True)
 class ERMConfig:
-    """ERM replay: two buffers, a scheduled key fraction, linear sampling (spec section 4)."""
+    """ERM replay: two buffers, a scheduled key fraction, linear sampling (docs/method.md §5-§6)."""
 
     two_buffers: bool = True
     """Keep key and non-key transitions apart; off gives one buffer (ablation)."""
@@ -74,7 +74,7 @@ class ERMConfig:
 
 @dataclass(frozen=True)
 class AN2NConfig:
-    """AN2N exploration: dilemma-state memory, key-state gate, noise on noise (spec section 3)."""
+    """AN2N exploration: dilemma-state memory, key-state gate, noise on noise (docs/method.md §2-§4)."""
 
     n_small: float = checked(0.05, AT_LEAST_0)
     """DDPG/TD3: std of the small noise applied in every state (x max_action)."""
@@ -104,8 +104,8 @@ class AN2NConfig:
     gate: Literal["threshold", "quantile"] = "quantile"
     """Key if sim is in the top target_fraction of recent states ('quantile', the default, for
     its calibration: it flags a like share of the steps on every task) or if sim >= tau_sim
-    with 'threshold', the paper's "highly similar" with the spec's number. On returns the two
-    are not distinguishable in the ablation; docs/decisions.md."""
+    with 'threshold', the paper's "highly similar" with a guessed number (docs/method.md §3).
+    On returns the two are not distinguishable in the ablation; docs/decisions.md."""
     tau_sim: float = checked(0.95, within(-1, 1))
     """Cosine-similarity threshold of the threshold gate."""
     quantile_window: int = checked(10_000, at_least(100))
@@ -116,7 +116,7 @@ class AN2NConfig:
 
 @dataclass(frozen=True)
 class PERConfig:
-    """Prioritized experience replay, proportional (Schaul et al. 2016; spec 10.2)."""
+    """Prioritized experience replay, proportional (Schaul et al. 2016; docs/method.md §8)."""
 
     alpha: float = checked(0.6, AT_LEAST_0)
     """P(i) = p_i^alpha / sum_k p_k^alpha with p_i = |delta_i| + eps."""
@@ -133,7 +133,7 @@ class PERConfig:
 
 @dataclass(frozen=True)
 class LAPConfig:
-    """LAP and PAL (Fujimoto, Meger & Precup 2020; spec 10.4)."""
+    """LAP and PAL (Fujimoto, Meger & Precup 2020; docs/method.md §8)."""
 
     alpha: float = checked(0.4, AT_LEAST_0)
     """LAP: P(i) proportional to max(|delta_i|, min_priority)^alpha; PAL's loss uses it too."""
@@ -143,7 +143,7 @@ class LAPConfig:
 
 @dataclass(frozen=True)
 class EREConfig:
-    """Emphasizing recent experience (Wang & Ross 2019; spec 10.3)."""
+    """Emphasizing recent experience (Wang & Ross 2019; docs/method.md §8)."""
 
     eta0: float = checked(0.996, within(0, 1, "("))
     """eta at t = 0; the k-th of K updates draws from the N * eta^(k * max_ep_len / K) newest."""
@@ -160,7 +160,7 @@ class EREConfig:
 
 @dataclass(frozen=True)
 class CERConfig:
-    """Combined experience replay (Zhang & Sutton 2017; spec 10.5): the newest transition joins
+    """Combined experience replay (Zhang & Sutton 2017; docs/method.md §8): the newest transition joins
     every batch."""
 
     base: Literal["uniform", "linear", "per"] = "uniform"

@@ -1,4 +1,4 @@
-"""AN2N, exploration that sees the observation (spec sections 3.3-3.6): the dilemma memory,
+"""AN2N, exploration that sees the observation (docs/method.md §3-§4): the dilemma memory,
 the key gate, noise on noise, and SAC's spread scaling.
 
 Every call draws the same amount of noise from the generator passed in whatever the key flag,
@@ -133,18 +133,18 @@ class AN2N:
         if np.isfinite(self.last_sim):
             self.sims.append(self.last_sim)
         c = self.cfg
-        if self.stochastic:  # SAC: scale the behaviour std (spec 3.5)
+        if self.stochastic:  # SAC: scale the behaviour std (docs/method.md §4)
             k = c.sac_key_scale if key else c.sac_nonkey_scale
             k = np.sqrt(k) if c.sac_scale_target == "variance" else k
             return np.tanh(loc + k * scale * rng.standard_normal(loc.shape)), key
-        small = c.n_small * rng.standard_normal(loc.shape)  # spec 3.4: big noise on small noise
+        small = c.n_small * rng.standard_normal(loc.shape)  # docs/method.md §4: big noise on small noise
         big = c.n_big * rng.standard_normal(loc.shape)
         noise = big if key and c.noise_combine == "replace" else small + big * key
         return np.clip(loc + noise, -1.0, 1.0), key
 
     def observe_evaluation(self, episodes: Sequence[Episode], value: ValueFn | None,
                            q: QFn | None) -> None:
-        """Append this round's lowest-scored states to the dilemma memory (spec 3.1)."""
+        """Append this round's lowest-scored states to the dilemma memory (docs/method.md §2)."""
         c = self.cfg
         states = select_dilemma_states(episodes, c.k_dilemma, c.score, self.gamma, value, q,
                                        c.pool)

@@ -1,6 +1,6 @@
 """AN2N's dilemma-state memory: score evaluation states, keep the lowest, match by cosine.
 
-Spec sections 3.1-3.2. After each evaluation round the states with the smallest discounted
+docs/method.md §2-§3. After each evaluation round the states with the smallest discounted
 return-to-go (bootstrapped with the critic where the time limit cut the episode) are appended to a
 FIFO memory, stored row-normalised, so that the similarity of the current state to the whole
 memory is one matrix-vector product per env step.
@@ -51,7 +51,7 @@ def score_episode(ep: Episode, how: str, gamma: float, value: ValueFn | None, q:
         return np.asarray(q(ep.states, ep.actions), np.float64)
     bootstrap = 0.0
     # Without the bootstrap, the last steps of every time-limited episode would always score
-    # lowest (HalfCheetah, Swimmer never terminate): an artefact, not a dilemma (spec 3.1).
+    # lowest (HalfCheetah, Swimmer never terminate): an artefact, not a dilemma (docs/method.md §2).
     if how == "return_to_go" and ep.truncated and not ep.terminated and value is not None:
         bootstrap = float(value(ep.final_obs[None])[0])
     return return_to_go(ep.rewards, gamma, bootstrap)

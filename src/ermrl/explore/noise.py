@@ -1,4 +1,4 @@
-"""The baseline explorers, which do not look at the observation (spec section 3.6's "small"
+"""The baseline explorers, which do not look at the observation (docs/method.md §4's "small"
 noise on its own): Gaussian noise on DDPG/TD3's deterministic action, SAC's own policy sample.
 
 An explorer maps (obs, loc, scale, rng, progress) to (action, is_key). `loc, scale` come from the

@@ -1,4 +1,4 @@
-"""ERM's key / non-key pair of buffers, mixed with the scheduled key fraction (spec 4.2-4.3).
+"""ERM's key / non-key pair of buffers, mixed with the scheduled key fraction (docs/method.md §5).
 
 Key-ness is decided outside: the loop calls `add(Transition(..., key))`. `sample` returns the batch, its
 ring slots and a per-row "came from the key buffer" mask, and leaves no state behind for a later
@@ -25,7 +25,8 @@ def key_fraction(cfg: ERMConfig, progress: float) -> float:
 
 
 def key_count(cfg: ERMConfig, progress: float, batch: int, n_key: int, n_non: int) -> int:
-    """How many of `batch` rows come from the key buffer (spec 4.3, every fallback in one place)."""
+    """How many of `batch` rows come from the key buffer (docs/method.md §5; every fallback in
+    one place)."""
     if cfg.schedule_mode == "fraction":
         wanted = math.floor(key_fraction(cfg, progress) * batch + 0.5)
     else:  # "count": K_t is a number of samples, 0 -> k_t_coef

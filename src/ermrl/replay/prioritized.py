@@ -1,4 +1,4 @@
-"""Proportional prioritisation over one ring buffer: PER and LAP (spec 10.2, 10.4).
+"""Proportional prioritisation over one ring buffer: PER and LAP (docs/method.md §8).
 
 PER (Schaul et al., "Prioritized Experience Replay", ICLR 2016): leaf (|delta| + eps)^alpha,
 importance weights (N P(i))^-beta over their maximum, beta annealed 0.4 -> 1.

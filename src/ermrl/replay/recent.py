@@ -1,4 +1,4 @@
-"""Replays that favour the newest data: ERE and CER (spec 10.3, 10.5).
+"""Replays that favour the newest data: ERE and CER (docs/method.md §8).
 
 ERE: Wang & Ross, "Boosting Soft Actor-Critic: Emphasizing Recent Experience without Forgetting
 the Past", 2019, https://arxiv.org/abs/1906.04009. CER: Zhang & Sutton, "A Deeper Look at

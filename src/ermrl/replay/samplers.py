@@ -1,7 +1,7 @@
 """Samplers: which stored transitions a minibatch takes.
 
 The rank functions, (stored size n, batch size b, rng) -> recency ranks in [0, n), 0 = newest,
-are pure, so wrap-around never reaches them (spec section 9). A `Sampler` is the object a
+are pure, so wrap-around never reaches them (docs/method.md §6). A `Sampler` is the object a
 `SingleReplay` asks: it may keep state of its own (PER's sum trees, ERE's phase) and hears of
 every add, every priority update and every ERE phase; `RankSampler` wraps a rank function and
 keeps none.
@@ -29,7 +29,7 @@ def linear(n: int, b: int, rng: np.random.Generator) -> np.ndarray:
     """The paper's "linear distribution": P(age rank k from the oldest) = (2k+1)/n^2.
 
     In recency ranks r = n-1-k (0 = newest) that is P(r) = (2n-2r-1)/n^2. The minimum of two
-    independent uniform ranks has exactly this law, since P(min >= r) = ((n-r)/n)^2 (spec 9.2,
+    independent uniform ranks has exactly this law, since P(min >= r) = ((n-r)/n)^2 (docs/method.md §6,
     method A, mirrored): exact, integer-only, O(1) per draw, no weight vector.
     """
     return rng.integers(0, n, size=(2, b)).min(axis=0)

@@ -1,7 +1,7 @@
 """Fixed-capacity float32 ring storage, addressed by recency rank (0 = newest).
 
 Samplers never see ring slots: they return recency ranks in [0, len), and `slots()` maps them.
-That keeps wrap-around in one line here (spec section 9.3).
+That keeps wrap-around in one line here (docs/method.md §6).
 
 Each observation is stored once. A transition's next observation is the next slot's observation
 when the next transition added here started from it (the same episode, nothing in between went

@@ -1,6 +1,6 @@
-"""Segment trees for proportional prioritisation (spec 10.2), vectorised over the batch.
+"""Segment trees for proportional prioritisation (docs/method.md §8), vectorised over the batch.
 
-The spec's tree is binary; this one has 32 children per node, so that 1M leaves need 4 levels
+The usual tree is binary; this one has 32 children per node, so that 1M leaves need 4 levels
 instead of 20. Every operation walks the levels once with numpy over the whole batch (no Python
 loop per sample), and a numpy call costs about a microsecond whatever its size, so the number of
 levels is the cost: 5x fewer calls than a binary tree for the same sums (docs/replay.md).

@@ -1,7 +1,7 @@
 """SB3's SAC, TD3 and DDPG with AN2N exploration and ERM's key flags (docs/sb3.md).
 
 AN2N + ERM (ERMSAC, ERMTD3, ERMDDPG): Lin et al., "Experience Replay More When It's a Key
-Transition" (the paper in shared/paper), read as ermrl's spec reads it, with ermrl's own
+Transition", read as docs/method.md reads it, with ermrl's own
 explorer (`ermrl.explore.AN2N`), dilemma memory and evaluation. Where these deviate from SB3's
 classes:
 1. AN2N replaces `action_noise` (refused if given) and SAC's plain policy sample; gSDE and
@@ -83,7 +83,7 @@ class _AN2N(_Ermrl):
 
     def _sample_action(self, learning_starts: int, action_noise: Any = None, n_envs: int = 1,
                        ) -> tuple[np.ndarray, np.ndarray]:
-        if self.num_timesteps < learning_starts:  # random warm-up, never key (spec A12)
+        if self.num_timesteps < learning_starts:  # random warm-up, never key (docs/method.md §3)
             self._keys = np.zeros(n_envs, bool)
             return super()._sample_action(learning_starts, action_noise, n_envs)
         loc, scale = self._behaviour(self._last_obs)

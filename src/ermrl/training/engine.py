@@ -1,4 +1,4 @@
-"""The step engine: one environment step and the updates it is owed (spec section 6). No files.
+"""The step engine: one environment step and the updates it is owed (docs/method.md §1). No files.
 
 It holds what a step needs (the envs, the learner and its state, the replay, the explorer, the
 run's RNG, the current episode and the train.csv window being gathered) and runs a step as named
@@ -91,7 +91,7 @@ class Engine:
         return action, key
 
     def act(self, t: int) -> tuple[np.ndarray, bool]:
-        if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (spec A12)
+        if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (docs/method.md §3)
             return self.rng.uniform(-1.0, 1.0, self.act_dim), False
         return self.explore(t, *self.behaviour())
 
