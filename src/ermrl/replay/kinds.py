@@ -8,7 +8,7 @@ from ermrl.core.errors import ConfigError
 from ermrl.core.types import Replay
 from ermrl.replay.dual import DualReplay
 from ermrl.replay.prioritized import PrioritySampler, annealed_beta, lap_priority, per_priority
-from ermrl.replay.recent import CombinedReplay, ere_replay
+from ermrl.replay.recent import CombinedReplay, EpisodicUpdates, ere_replay
 from ermrl.replay.samplers import RankFn, Sampler, linear, uniform
 from ermrl.replay.single import SingleReplay
 from ermrl.replay.spec import ReplaySettings, ReplaySpec, SamplerSpec
@@ -80,6 +80,11 @@ def _cer(obs_dim: int, act_dim: int, s: ReplaySettings) -> Replay:
     return CombinedReplay(base, extra=s.cer.total == "bs+1")
 
 
+def _ere(obs_dim: int, act_dim: int, s: ReplaySettings) -> Replay:
+    replay = ere_replay(Storage(s.buffer_size, obs_dim, act_dim), s.ere)
+    return EpisodicUpdates(replay) if s.ere.mode == "episodic" else replay
+
+
 def _erm_needs_an2n(cfg: RunConfig) -> tuple[str, str] | None:
     if cfg.explore != "an2n":
         return "replay", ("erm needs --explore an2n: without AN2N no transition is key (use "
@@ -99,9 +104,8 @@ REPLAYS: dict[str, ReplaySpec] = {spec.name: spec for spec in (
     ReplaySpec("pal", _single("uniform").make, lambda s: ([s.buffer_size], "uniform"),
                groups=lambda s: frozenset({"lap"}), loss=lambda s: "pal"),
     # ERE's window is a sampler of its own, over one buffer, with uniform's loss and no tree
-    ReplaySpec("ere", lambda o, a, s: ere_replay(Storage(s.buffer_size, o, a), s.ere),
-               lambda s: ([s.buffer_size], "uniform"), groups=lambda s: frozenset({"ere"}),
-               updates_per_episode=lambda s: s.ere.mode == "episodic"),
+    ReplaySpec("ere", _ere, lambda s: ([s.buffer_size], "uniform"),
+               groups=lambda s: frozenset({"ere"})),
     ReplaySpec("cer", _cer, lambda s: ([s.buffer_size], s.cer.base),
                groups=lambda s: frozenset({"cer"}), check=_cer_needs_two_rows),
     ReplaySpec("erm", lambda o, a, s: erm_replay(o, a, s), _erm_storages,

@@ -90,6 +90,10 @@ class NStepReplay:
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
         self.inner.update_priorities(index, td_abs)
 
+    def due(self, owed: int, episode_end: bool) -> int:
+        # no update is owed before the first window has folded into a transition
+        return self.inner.due(owed if len(self) else 0, episode_end)
+
     def start_phase(self, k_total: int) -> None:
         self.inner.start_phase(k_total)
 

@@ -61,8 +61,46 @@ class RecentSampler(RankSampler):
 
 
 def ere_replay(storage: Storage, cfg: EREConfig) -> SingleReplay:
-    """ERE: one ring buffer with a RecentSampler."""
+    """ERE: one ring buffer with a RecentSampler (whoever runs the updates starts the phases:
+    EpisodicUpdates in ermrl's loop, the SB3 buffer's on_add in ermrl.sb3)."""
     return SingleReplay(storage, RecentSampler(cfg))
+
+
+class EpisodicUpdates(LoopHooks):
+    """ERE's paper mode: the updates an episode earned all run when it ends, as one phase of
+    its sampler's shrinking windows. Nothing is pending at an episode boundary, where
+    checkpoints are taken, so its state is the replay's."""
+
+    def __init__(self, inner: SingleReplay) -> None:
+        self.inner, self.pending = inner, 0
+        self.prioritised = inner.prioritised
+
+    def due(self, owed: int, episode_end: bool) -> int:
+        self.pending += owed
+        if not (episode_end and self.pending):
+            return 0
+        n, self.pending = self.pending, 0
+        self.inner.start_phase(n)
+        return n
+
+    def __len__(self) -> int:
+        return len(self.inner)
+
+    def add(self, tr: Transition) -> None:
+        self.inner.add(tr)
+
+    def sample(self, n: int, rng: np.random.Generator, progress: float) -> Sample:
+        return self.inner.sample(n, rng, progress)
+
+    def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
+        self.inner.update_priorities(index, td_abs)
+
+    def state(self) -> dict:
+        return self.inner.state()
+
+    def restore(self, s: dict) -> None:
+        self.inner.restore(s)
+        self.pending = 0
 
 
 class CombinedReplay(LoopHooks):

@@ -17,6 +17,10 @@ class LoopHooks:
 
     train_columns: tuple[str, ...] = ()
 
+    def due(self, owed: int, episode_end: bool) -> int:
+        """The updates this step earned, run at once (types.Replay.due)."""
+        return owed
+
     def start_phase(self, k_total: int) -> None:
         """ERE's episodic mode: the k_total updates of the episode that just ended begin."""
 

@@ -74,7 +74,5 @@ class ReplaySpec:
     """The settings groups it reads besides its sampler's."""
     loss: Callable[[ReplaySettings], str | None] = lambda s: None
     """Its own critic loss ('pal'), or None for its sampler's."""
-    updates_per_episode: Callable[[ReplaySettings], bool] = lambda s: False
-    """Whether an episode's updates all run when it ends (ERE's paper mode)."""
     check: Callable[[RunConfig], tuple[str, str] | None] = lambda cfg: None
     """(field, what it needs) where the rest of the run does not go with it."""

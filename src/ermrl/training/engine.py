@@ -3,9 +3,10 @@
 It holds what a step needs (the envs, the learner and its state, the replay, the explorer, the
 run's RNG, the current episode and the train.csv window being gathered) and runs a step as named
 phases, which benchmarks/step_profile.py times one by one: `behaviour`, `explore`, `transition`,
-`store`, `advance`, then `draw` and `learn` for each update, ERE's episodic phases included. The
-session (loop.py) owns everything that touches the run folder: the lock, the logs, checkpoints,
-signals, the finish.
+`store`, `advance`, then `draw` and `learn` for each update the replay says is due. It takes its
+part of a checkpoint and puts it back (`snapshot`, `restore`); its guards (guards.py) stop a
+run that went non-finite. The session (loop.py) owns everything that touches the run folder: the
+lock, the logs, checkpoints, signals, the finish.
 """
 
 from __future__ import annotations
@@ -15,16 +16,15 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 from ermrl.core.config import RunConfig
-from ermrl.core.errors import NonFiniteError
 from ermrl.core.types import Explorer, Replay, Sample, Transition
 from ermrl.explore import ExploreSettings, make_explorer
 from ermrl.replay import ReplaySettings, make_replay
 from ermrl.training import checkpoint, kinds
 from ermrl.training.evaluate import evaluate
+from ermrl.training.guards import Guards
 from ermrl.training.logwindow import LogWindow
 
 log = logging.getLogger("ermrl")
@@ -38,9 +38,9 @@ class Engine:
     def __init__(self, cfg: RunConfig, env: Any, eval_env: Any, obs_dim: int, act_dim: int,
                  replay: Replay | None = None, explorer: Explorer | None = None,
                  hint: Callable[[], str] = lambda: "") -> None:
-        self.cfg, self.env, self.eval_env, self.act_dim, self.hint = cfg, env, eval_env, act_dim, hint
+        self.cfg, self.env, self.eval_env, self.act_dim = cfg, env, eval_env, act_dim
         self.agent = kinds.make_agent(cfg, obs_dim, act_dim)
-        self.per_episode = kinds.updates_per_episode(cfg)  # ERE's paper mode
+        self.guards = Guards(self.agent, hint)
         self.replay: Replay = make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg)) \
             if replay is None else replay  # `is None`, not `or`: an empty replay is falsy
         self.explorer: Explorer = explorer if explorer is not None else make_explorer(
@@ -53,7 +53,6 @@ class Engine:
         self.window = LogWindow()
         self.episodes, self.ep_return, self.t, self.at_boundary = 0, 0.0, 0, True
         self.next_behaviour: Any = None  # behaviour(state, obs), when the latest update made it
-        self.pending_updates = 0  # ERE episodic: owed by this episode (0 at a checkpoint)
 
     # -- evaluation rounds: the greedy policy's episodes, and what AN2N learns from them ---------
     def evaluation(self) -> list[Any]:
@@ -87,7 +86,7 @@ class Engine:
     def explore(self, t: int, loc: np.ndarray, scale: np.ndarray) -> tuple[np.ndarray, bool]:
         action, key = self.explorer(self.obs, loc, scale, self.rng, t / self.cfg.total_steps)
         if not np.all(np.isfinite(action)):
-            self.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
+            self.guards.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
         return action, key
 
     def act(self, t: int) -> tuple[np.ndarray, bool]:
@@ -121,19 +120,15 @@ class Engine:
         self.advance(reward, next_obs, terminated or truncated)
 
     def step(self, t: int) -> None:
-        """One environment step and the updates it is owed."""
+        """One environment step and the updates it is owed, when its replay says (ERE's
+        episodic mode runs an episode's at its end; n-step's none before its first window)."""
         cfg = self.cfg
         self.env_step(t)
-        owed = t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
-        if owed and (cfg.n_step == 1 or len(self.replay)):  # n-step: empty till a window fills
-            if self.per_episode:
-                self.pending_updates += cfg.updates_per_step
-            else:
-                for _ in range(cfg.updates_per_step):
-                    self.update(t)
-        if self.pending_updates and (self.at_boundary or t == cfg.total_steps - 1):
-            self.update_episode(t, self.pending_updates)
-            self.pending_updates = 0
+        earned = t >= cfg.warmup_steps and (t - cfg.warmup_steps) % cfg.update_every == 0
+        due = self.replay.due(cfg.updates_per_step if earned else 0,
+                              self.at_boundary or t == cfg.total_steps - 1)
+        for _ in range(due):
+            self.update(t)
 
     def draw(self, t: int) -> Sample:
         return self.replay.sample(self.cfg.batch_size, self.rng, t / self.cfg.total_steps)
@@ -150,31 +145,21 @@ class Engine:
     def update(self, t: int) -> None:
         self.learn(t, self.draw(t))
 
-    def update_episode(self, t: int, n: int) -> None:
-        """ERE's paper mode: the n updates of the episode that just ended, as one phase."""
-        self.replay.start_phase(n)
-        for _ in range(n):
-            self.update(t)
-
-    # -- guards --------------------------------------------------------------------------------
-    def fail(self, what: str) -> None:
-        raise NonFiniteError(f"{what}; {self.hint()}")
-
     def check_finite(self) -> dict[str, np.ndarray]:
-        """Losses of the current window (naming the first bad step) and every parameter; returns
-        the window's losses stacked, for the train.csv row."""
-        w, stacked = self.window, self.window.stacked()
-        if stacked:
-            for k, v in stacked.items():
-                skipped = k in self.agent.skipped_metrics  # NaN where the update skipped it
-                bad = np.flatnonzero(np.isinf(v) if skipped else ~np.isfinite(v))
-                if bad.size:
-                    self.fail(f"non-finite {k} ({v[bad[0]]}) at step {w.update_steps[bad[0]]}")
-        if (name := nonfinite_leaf(self.state)) is not None:
-            self.fail(f"non-finite parameter {name} at step {self.t}")
-        return stacked
+        """The window's losses stacked for the train.csv row, once they and every parameter
+        are checked finite (guards.py)."""
+        return self.guards.check(self.window, self.state, self.t)
 
-    # -- what a checkpoint keeps of the engine -------------------------------------------------
+    # -- what a checkpoint keeps of the engine: taken and put back here --------------------------
+    def snapshot(self, t: int, **session: Any) -> checkpoint.Snapshot:
+        """The engine's part of a checkpoint at step t; `session`: the loop's own fields
+        (last_eval, to_record, logs)."""
+        return checkpoint.Snapshot(
+            step=t, agent=self.state, replay=self.replay.state(), explorer=self.explorer.state(),
+            obs=np.asarray(self.obs), rng=checkpoint.rng_state(self.rng), env_rng=self.env_rng,
+            eval_env_rng=checkpoint.rng_state(self.eval_env.unwrapped.np_random),
+            episodes=self.episodes, window=self.window, **session)
+
     def restore(self, snap: checkpoint.Snapshot) -> None:
         """Put this freshly built engine into a checkpoint's state."""
         self.state = snap.agent
@@ -191,19 +176,3 @@ class Engine:
         self.eval_env.unwrapped.np_random = checkpoint.make_rng(snap.eval_env_rng)
         self.episodes, self.window = snap.episodes, snap.window
         self.t, self.at_boundary = snap.step, True  # checkpoints are taken at episode boundaries
-
-
-def nonfinite_leaf(tree: Any) -> str | None:
-    """The path of the first floating leaf holding a NaN or inf, or None (one jitted check on
-    the device; the host copy only when something is wrong)."""
-    if bool(_all_finite(tree)):
-        return None
-    leaves = jax.tree_util.tree_flatten_with_path(jax.device_get(tree))[0]
-    return next(jax.tree_util.keystr(p) for p, x in leaves
-                if np.issubdtype(x.dtype, np.floating) and not np.isfinite(x).all())
-
-
-@jax.jit
-def _all_finite(tree: Any) -> jax.Array:
-    leaves = [x for x in jax.tree.leaves(tree) if jnp.issubdtype(x.dtype, jnp.floating)]
-    return jnp.all(jnp.stack([jnp.isfinite(x).all() for x in leaves]))

@@ -53,10 +53,6 @@ def critic_loss(cfg: RunConfig) -> str:
     return kinds.loss(replay_spec(cfg.replay), ReplaySettings.of(cfg))
 
 
-def updates_per_episode(cfg: RunConfig) -> bool:
-    return replay_spec(cfg.replay).updates_per_episode(ReplaySettings.of(cfg))
-
-
 def validate(cfg: RunConfig) -> None:
     """Every field's check (core.checks), then the kinds' names and their combination; before
     anything is written."""

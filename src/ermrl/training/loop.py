@@ -144,13 +144,9 @@ class Run:
 
     # -- checkpoints -----------------------------------------------------------------------------
     def snapshot(self, t: int) -> checkpoint.Snapshot:
-        e = self.engine
-        return checkpoint.Snapshot(
-            step=t, agent=e.state, replay=e.replay.state(), explorer=e.explorer.state(),
-            obs=np.asarray(e.obs), rng=checkpoint.rng_state(e.rng), env_rng=e.env_rng,
-            eval_env_rng=checkpoint.rng_state(e.eval_env.unwrapped.np_random),
-            episodes=e.episodes, last_eval=self.last_eval, to_record=self.to_record,
-            window=e.window, logs={"eval": self.eval_log.mark(), "train": self.train_log.mark()})
+        return self.engine.snapshot(t, last_eval=self.last_eval, to_record=self.to_record,
+                                    logs={"eval": self.eval_log.mark(),
+                                          "train": self.train_log.mark()})
 
     def resume_from(self, snap: checkpoint.Snapshot) -> dict[str, int]:
         """Put this freshly built run into a checkpoint's state; returns the logs' offsets."""
