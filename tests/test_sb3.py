@@ -31,7 +31,7 @@ from ermrl.sb3 import (
     LinearReplayBuffer,
     PrioritizedReplayBuffer,
 )
-from ermrl.sb3.prioritised import prioritised_critic_loss
+from ermrl.sb3.prioritized import prioritized_critic_loss
 
 torch.set_num_threads(1)
 OBS, ACT = spaces.Box(-10, 10, (3,), np.float32), spaces.Box(-1, 1, (2,), np.float32)
@@ -112,7 +112,7 @@ def test_per_weights_are_ermrls_for_the_same_priorities():
     np.testing.assert_allclose(buf.last_weights.numpy()[:, 0], expect, rtol=1e-5)
 
 
-def test_prioritised_critic_loss_weights_huber_and_priorities():
+def test_prioritized_critic_loss_weights_huber_and_priorities():
     class Fake:
         critic_loss, kappa, last_weights, sent = "weighted_mse", 1.0, None, None
 
@@ -123,14 +123,14 @@ def test_prioritised_critic_loss_weights_huber_and_priorities():
     y = torch.tensor([[0.0], [1.0], [2.0]])
     q = (torch.tensor([[0.5], [3.0], [2.0]]), torch.tensor([[-1.0], [1.0], [2.5]]))
     b.last_weights = torch.tensor([[1.0], [0.5], [0.25]])
-    loss = prioritised_critic_loss(b, q, y)
+    loss = prioritized_critic_loss(b, q, y)
     want = np.mean([0.25, 0.5 * 4, 0]) + np.mean([1.0, 0, 0.25 * 0.25])
     assert loss.item() == pytest.approx(want)
     np.testing.assert_allclose(b.sent, [1.0, 2.0, 0.5])
     b.critic_loss = "huber"
     hub = lambda d: 0.5 * d * d if abs(d) <= 1 else abs(d) - 0.5
     want = np.mean([hub(0.5), hub(2.0), hub(0)]) + np.mean([hub(-1.0), hub(0), hub(0.5)])
-    assert prioritised_critic_loss(b, q, y).item() == pytest.approx(want)
+    assert prioritized_critic_loss(b, q, y).item() == pytest.approx(want)
 
 
 def test_time_limits_and_several_envs():
@@ -193,7 +193,7 @@ def test_algorithms_refuse_what_they_cannot_serve():
         (lambda: ERMTD3("MlpPolicy", "Pendulum-v1", eval_env=make_vec_env("Pendulum-v1")),
          "VecEnv"),
         (lambda: PERTD3("MlpPolicy", "Pendulum-v1", replay_buffer_class=LinearReplayBuffer),
-         "prioritised buffer"),
+         "prioritized buffer"),
         (lambda: ERMTD3("MlpPolicy", "Pendulum-v1", an2n=dict(n_bigg=0.4)), "AN2NConfig"),
     ]
     for make, message in cases:
@@ -310,7 +310,7 @@ def test_buffers_pickle_and_go_on_alike(cls):
         x, y = buf.sample(32), copy.sample(32)
         for u, v in zip(x[:5], y[:5]):
             torch.testing.assert_close(u, v)
-        if buf.replay.prioritised:
+        if buf.replay.prioritized:
             td = np.linspace(0, 3, 32)
             buf.update_priorities(td)
             copy.update_priorities(td)

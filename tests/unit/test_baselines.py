@@ -334,7 +334,7 @@ def test_cer_over_per_gives_the_newest_weight_one_and_updates_its_priority():
     r = make_replay(cfg.replay, 1, 1, ReplaySettings.of(cfg))
     add(r, 20)
     s = r.sample(10, np.random.default_rng(17), 0.5)
-    assert s.batch.weight[-1] == 1.0 and s.index[-1] == 19 and r.prioritised
+    assert s.batch.weight[-1] == 1.0 and s.index[-1] == 19 and r.prioritized
     r.update_priorities(s.index, np.full(10, 4.0))
     assert r.base.sampler.sum.leaves(np.array([19]))[0] == pytest.approx((4.0 + 1e-6) ** 0.6)
 

@@ -105,7 +105,7 @@ def test_each_buffer_samples_with_a_sampler_of_its_own():
 
     r = erm_replay(1, 1, ReplaySettings(erm=ERMConfig(within_buffer="per", key_capacity=10,
                                                       non_capacity=20)))
-    assert isinstance(r, DualReplay) and r.prioritised
+    assert isinstance(r, DualReplay) and r.prioritized
     for i in range(30):
         r.add(Transition(np.array([i], np.float32), np.zeros(1, np.float32), 0.0,
                          np.zeros(1, np.float32), False, key=i < 10))

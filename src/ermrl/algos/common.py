@@ -25,7 +25,7 @@ class Agent(NamedTuple):
       Exploration (explore.py) turns these into the executed action.
     - update(state, batch) -> (state, metrics, td_abs): the pure update, jitted and not
       donating (the exact-math tests step it from one state twice); td_abs is the per-row
-      |TD error| that a prioritised replay gets back, never a train.csv column
+      |TD error| that a prioritized replay gets back, never a train.csv column
     - train_step(state, batch, obs) -> (state, metrics, td_abs, behaviour(new state, obs)): the training
       loop's one call per update. It consumes `state` (its buffers are donated and reused for the
       new state, so the old one must not be used again) and returns the behaviour for the next
@@ -168,5 +168,5 @@ def make_critic_loss(s: LearnerSettings) -> CriticLoss:
 
 def td_abs(q: jax.Array, y: jax.Array) -> jax.Array:
     """Per-sample |TD error|, the larger over twin critics (PER-TD3's convention): what a
-    prioritised replay gets back through `update_priorities`."""
+    prioritized replay gets back through `update_priorities`."""
     return jax.lax.stop_gradient(jnp.abs(q - y).max(axis=0))

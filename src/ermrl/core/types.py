@@ -64,7 +64,7 @@ class Sample(NamedTuple):
 class Replay(Protocol):
     """What the training loop needs of a replay (replay/): the loop never asks which one it is."""
 
-    prioritised: bool
+    prioritized: bool
     train_columns: tuple[str, ...]
 
     def __len__(self) -> int: ...

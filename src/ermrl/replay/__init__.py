@@ -7,7 +7,7 @@ builds from the settings groups (`ReplaySettings`), not a whole RunConfig; with 
 of them is fed n-step transitions (`NStepReplay`, nstep.py).
 
 Every replay has `add(Transition)`, `sample(n, rng, progress) -> Sample`, `update_priorities(
-slots, td_abs)` (a no-op unless `prioritised`), `state()`/`restore()` and `len()`.
+slots, td_abs)` (a no-op unless `prioritized`), `state()`/`restore()` and `len()`.
 """
 
 from __future__ import annotations

@@ -55,7 +55,7 @@ class DualReplay(LoopHooks):
         pair = samplers if isinstance(samplers, tuple) else (samplers, samplers)
         self.samplers: tuple[Sampler, Sampler] = tuple(  # type: ignore[assignment]
             s if hasattr(s, "sample") else RankSampler(s) for s in pair)
-        self.prioritised = any(s.prioritised for s in self.samplers)
+        self.prioritized = any(s.prioritized for s in self.samplers)
         self.key_batch: list[float] = []  # each batch's share of key rows since the last row
 
     def train_row(self) -> dict:
@@ -108,7 +108,7 @@ class DualReplay(LoopHooks):
         return Sample(batch, np.concatenate(slots), mask)
 
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:
-        if not self.prioritised:
+        if not self.prioritized:
             return
         non = index >= self.key.capacity
         for sampler, rows, offset in ((self.samplers[0], ~non, 0),

@@ -30,9 +30,9 @@ SAMPLERS: dict[str, SamplerSpec] = {spec.name: spec for spec in (
     SamplerSpec("linear", lambda n, s: linear),
     # a sum tree, and a min tree where the weights are normalised by the buffer's maximum
     SamplerSpec("per", _per, frozenset({"per"}),
-                trees=lambda s: 2 if s.per.weight_norm == "buffer" else 1, prioritised=True),
+                trees=lambda s: 2 if s.per.weight_norm == "buffer" else 1, prioritized=True),
     SamplerSpec("lap", _lap, frozenset({"lap"}), loss="huber", trees=lambda s: 1,
-                prioritised=True),
+                prioritized=True),
 )}
 
 

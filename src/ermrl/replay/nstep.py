@@ -74,7 +74,7 @@ class NStepReplay:
 
     def __init__(self, inner: Replay, n: int, gamma: float) -> None:
         self.inner, self.nstep = inner, NStep(n, gamma)
-        self.prioritised = inner.prioritised
+        self.prioritized = inner.prioritized
         self.train_columns = inner.train_columns
 
     def __len__(self) -> int:

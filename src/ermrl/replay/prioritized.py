@@ -1,4 +1,4 @@
-"""Proportional prioritisation over one ring buffer: PER and LAP (docs/method.md §8).
+"""Proportional prioritization over one ring buffer: PER and LAP (docs/method.md §8).
 
 PER (Schaul et al., "Prioritized Experience Replay", ICLR 2016): leaf (|delta| + eps)^alpha,
 importance weights (N P(i))^-beta over their maximum, beta annealed 0.4 -> 1.
@@ -27,7 +27,7 @@ from ermrl.replay.sumtree import MinTree, SumTree
 class PrioritySampler(RankSampler):
     """Proportional sampling from a sum tree over ring slots, with PER's importance weights."""
 
-    prioritised = True
+    prioritized = True
 
     def __init__(self, capacity: int, priority: Callable[[np.ndarray], np.ndarray],
                  beta: Callable[[float], float] | None = None,

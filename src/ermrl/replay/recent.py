@@ -73,7 +73,7 @@ class EpisodicUpdates(LoopHooks):
 
     def __init__(self, inner: SingleReplay) -> None:
         self.inner, self.pending = inner, 0
-        self.prioritised = inner.prioritised
+        self.prioritized = inner.prioritized
 
     def due(self, owed: int, episode_end: bool) -> int:
         self.pending += owed
@@ -108,7 +108,7 @@ class CombinedReplay(LoopHooks):
 
     def __init__(self, base: SingleReplay, extra: bool = False) -> None:
         self.base, self.extra = base, extra
-        self.prioritised = base.prioritised
+        self.prioritized = base.prioritized
 
     def __len__(self) -> int:
         return len(self.base)

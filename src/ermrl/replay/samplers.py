@@ -38,7 +38,7 @@ def linear(n: int, b: int, rng: np.random.Generator) -> np.ndarray:
 class Sampler(Protocol):
     """What a SingleReplay needs of its sampler."""
 
-    prioritised: bool
+    prioritized: bool
 
     def sample(self, storage: Storage, n: int, rng: np.random.Generator, progress: float,
                ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -55,7 +55,7 @@ class Sampler(Protocol):
 class RankSampler:
     """A rank function as a Sampler: no state, no weights; the base of the stateful ones."""
 
-    prioritised = False
+    prioritized = False
 
     def __init__(self, ranks: RankFn = uniform) -> None:
         self.ranks = ranks

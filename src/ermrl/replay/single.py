@@ -36,7 +36,7 @@ class SingleReplay(LoopHooks):
     def __init__(self, storage: Storage, sampler: Sampler | RankFn) -> None:
         self.storage = storage
         self.sampler: Sampler = sampler if hasattr(sampler, "sample") else RankSampler(sampler)
-        self.prioritised = self.sampler.prioritised
+        self.prioritized = self.sampler.prioritized
 
     def __len__(self) -> int:
         return len(self.storage)

@@ -57,7 +57,7 @@ class SamplerSpec:
     'huber' (LAP's)."""
     trees: Callable[[ReplaySettings], int] = lambda s: 0
     """Segment trees it keeps over the buffer's capacity (the memory check counts them)."""
-    prioritised: bool = False
+    prioritized: bool = False
     """Whether it needs the learner's |TD errors| back (update_priorities)."""
 
 

@@ -1,4 +1,4 @@
-"""Segment trees for proportional prioritisation (docs/method.md §8), vectorised over the batch.
+"""Segment trees for proportional prioritization (docs/method.md §8), vectorised over the batch.
 
 The usual tree is binary; this one has 32 children per node, so that 1M leaves need 4 levels
 instead of 20. Every operation walks the levels once with numpy over the whole batch (no Python

@@ -27,7 +27,7 @@ from ermrl.sb3.buffers import (
     LinearReplayBuffer,
     PrioritizedReplayBuffer,
 )
-from ermrl.sb3.prioritised import PERDDPG, PERSAC, PERTD3
+from ermrl.sb3.prioritized import PERDDPG, PERSAC, PERTD3
 
 __all__ = ["BUFFERS", "ERMDDPG", "ERMSAC", "ERMTD3", "PERDDPG", "PERSAC", "PERTD3",
            "CERReplayBuffer", "EREReplayBuffer", "ERMReplayBuffer", "ErmrlReplayBuffer",

@@ -33,7 +33,7 @@ from ermrl.core.types import Batch, Sample, Transition
 from ermrl.replay import NStep
 from ermrl.sb3.options import buffer_settings, n_step_gamma
 
-PRIORITISED_ALGOS = "ermrl.sb3.PERTD3, PERSAC or PERDDPG"
+PRIORITIZED_ALGOS = "ermrl.sb3.PERTD3, PERSAC or PERDDPG"
 LEARN = "learn"  # total_timesteps=LEARN: learn()'s T, told by ermrl.sb3.schedule.LearnSchedule
 
 

@@ -1,5 +1,5 @@
 """What every ermrl.sb3 algorithm does for ermrl's buffers (the AN2N ones: an2n.py; PER's and
-LAP's: prioritised.py)."""
+LAP's: prioritized.py)."""
 
 from __future__ import annotations
 

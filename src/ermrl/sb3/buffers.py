@@ -22,9 +22,9 @@ from ermrl.replay import (
     sampler,
     sampler_spec,
 )
-from ermrl.sb3.adapter import PRIORITISED_ALGOS, ErmrlReplayBuffer
+from ermrl.sb3.adapter import PRIORITIZED_ALGOS, ErmrlReplayBuffer
 
-__all__ = ["BUFFERS", "PRIORITISED_ALGOS", "CERReplayBuffer", "EREReplayBuffer", "ERMReplayBuffer",
+__all__ = ["BUFFERS", "PRIORITIZED_ALGOS", "CERReplayBuffer", "EREReplayBuffer", "ERMReplayBuffer",
            "ErmrlReplayBuffer", "LAPReplayBuffer", "LinearReplayBuffer", "PrioritizedReplayBuffer"]
 
 
@@ -44,7 +44,7 @@ class ERMReplayBuffer(ErmrlReplayBuffer):
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, erm: ERMConfig) -> Any:
         self.erm = erm
-        if sampler_spec(self.erm.within_buffer).prioritised:
+        if sampler_spec(self.erm.within_buffer).prioritized:
             raise ValueError(f"ERMReplayBuffer: within_buffer={self.erm.within_buffer!r} needs an "
                              "algorithm that explores with AN2N and applies priorities at once, "
                              "which ermrl.sb3 has not; ermrl's own loop has it (ermrl train --erm "
@@ -79,7 +79,7 @@ class PrioritizedReplayBuffer(ErmrlReplayBuffer):
     importance weights (N P)^-beta over their maximum, beta annealed from the first update."""
 
     kind, group, needs_progress = "per", ("per", PERConfig), True
-    needs_algorithm = PRIORITISED_ALGOS
+    needs_algorithm = PRIORITIZED_ALGOS
     critic_loss = "weighted_mse"
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, per: PERConfig) -> Any:
@@ -98,7 +98,7 @@ class LAPReplayBuffer(ErmrlReplayBuffer):
     the Huber loss with threshold `min_priority`."""
 
     kind, group = "lap", ("lap", LAPConfig)
-    needs_algorithm = PRIORITISED_ALGOS
+    needs_algorithm = PRIORITIZED_ALGOS
     critic_loss = "huber"
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, lap: LAPConfig) -> Any:
@@ -139,7 +139,7 @@ class CERReplayBuffer(ErmrlReplayBuffer):
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, cer: CERConfig) -> Any:
         c = self.cer = cer
-        if sampler_spec(c.base).prioritised:
+        if sampler_spec(c.base).prioritized:
             raise ValueError(f"CERReplayBuffer: base={c.base!r} is not offered for SB3; use "
                              "base='uniform' or 'linear'")
         return CombinedReplay(SingleReplay(Storage(capacity, obs_dim, act_dim),

@@ -137,7 +137,7 @@ class Engine:
         # train_step donates the old state's buffers to the new one: nothing may keep the old.
         self.state, metrics, td, self.next_behaviour = self.agent.train_step(
             self.state, sample.batch, np.asarray(self.obs, np.float32))
-        if self.replay.prioritised:  # the one host round trip a prioritised replay costs
+        if self.replay.prioritized:  # the one host round trip a prioritized replay costs
             self.replay.update_priorities(sample.index, np.asarray(td))
         self.window.metrics.append(metrics)
         self.window.update_steps.append(t)

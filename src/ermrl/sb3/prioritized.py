@@ -16,7 +16,7 @@ from ermrl.sb3.base import _Ermrl
 from ermrl.sb3.buffers import PrioritizedReplayBuffer
 
 
-def prioritised_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], target_q: th.Tensor,
+def prioritized_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], target_q: th.Tensor,
                             ) -> th.Tensor:
     """Sum over critics of the batch mean of w * d^2 (PER) or Huber(d) (LAP), d = Q - y; sends
     max over the critics of |d| back to the buffer as the new priorities."""
@@ -36,7 +36,7 @@ def discount(algorithm: Any, data: Any) -> Any:
     return algorithm.gamma if data.discounts is None else data.discounts
 
 
-class _Prioritised(_Ermrl):
+class _Prioritized(_Ermrl):
     default_buffer = PrioritizedReplayBuffer
     # it applies the weights and sends back the TD errors
     serves: ClassVar[dict[str, Any]] = {"priorities": True}
@@ -44,13 +44,13 @@ class _Prioritised(_Ermrl):
     def _setup_model(self) -> None:
         super()._setup_model()
         if not hasattr(self.replay_buffer, "critic_loss"):
-            raise ValueError(f"{type(self).__name__} needs a prioritised buffer: "
+            raise ValueError(f"{type(self).__name__} needs a prioritized buffer: "
                              "PrioritizedReplayBuffer or LAPReplayBuffer (ermrl.sb3)")
 
 
-class _PrioritisedTD3(_Prioritised):
+class _PrioritizedTD3(_Prioritized):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        """SB3's TD3.train with `prioritised_critic_loss`."""
+        """SB3's TD3.train with `prioritized_critic_loss`."""
         self.replay_buffer.progress = 1.0 - self._current_progress_remaining
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
@@ -65,7 +65,7 @@ class _PrioritisedTD3(_Prioritised):
                 next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values
                 y = data.rewards + (1 - data.dones) * discount(self, data) * next_q
-            loss = prioritised_critic_loss(self.replay_buffer,
+            loss = prioritized_critic_loss(self.replay_buffer,
                                            self.critic(data.observations, data.actions), y)
             critic_losses.append(loss.item())
             self.critic.optimizer.zero_grad()
@@ -88,19 +88,19 @@ class _PrioritisedTD3(_Prioritised):
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
 
-class PERTD3(_PrioritisedTD3, TD3):
+class PERTD3(_PrioritizedTD3, TD3):
     """TD3 with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
 
 
-class PERDDPG(_PrioritisedTD3, DDPG):
+class PERDDPG(_PrioritizedTD3, DDPG):
     """DDPG with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
 
 
-class PERSAC(_Prioritised, SAC):
+class PERSAC(_Prioritized, SAC):
     """SAC with PrioritizedReplayBuffer (the default) or LAPReplayBuffer."""
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        """SB3's SAC.train with `prioritised_critic_loss` (halved, as SB3 halves its MSE)."""
+        """SB3's SAC.train with `prioritized_critic_loss` (halved, as SB3 halves its MSE)."""
         self.replay_buffer.progress = 1.0 - self._current_progress_remaining
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
@@ -126,7 +126,7 @@ class PERSAC(_Prioritised, SAC):
                 next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_logp.reshape(-1, 1)
                 y = data.rewards + (1 - data.dones) * discount(self, data) * next_q
-            loss = 0.5 * prioritised_critic_loss(self.replay_buffer,
+            loss = 0.5 * prioritized_critic_loss(self.replay_buffer,
                                                  self.critic(data.observations, data.actions), y)
             critic_losses.append(loss.item())
             self.critic.optimizer.zero_grad()
