@@ -13,6 +13,7 @@ import csv
 
 import pytest
 
+from ermrl.algos import ALGOS
 from ermrl.core.config import ERMConfig, RunConfig
 from ermrl.training import loop
 
@@ -21,7 +22,7 @@ FINAL_FLOOR = -900.0  # the untrained policy scores about -1600, a random one ab
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("algo", list(ALGOS))
 def test_pendulum(tmp_path, algo):
     cfg = RunConfig(algo=algo, env="Pendulum-v1", total_steps=8000, warmup_steps=1000,
                     eval_every=2000, eval_episodes=10, seed=0, hidden_sizes=(64, 64),

@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
+from ermrl.algos import ALGOS
 from ermrl.core import results
 from ermrl.core.config import (
     SETTINGS_GROUPS,
@@ -75,7 +76,7 @@ def test_routing_warmup_and_eval_protocol(tmp_path):
     assert [c for c in rows[0] if c.startswith("return_")] == ["return_0", "return_1"]  # 2 eps
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("algo", list(ALGOS))
 def test_erm_smoke_on_hopper_generates_and_samples_key_transitions(tmp_path, algo):
     cfg = tiny(tmp_path / algo, algo=algo, env="Hopper-v5", replay="erm", explore="an2n",
                total_steps=3000, warmup_steps=500, eval_every=500, log_every=500)

@@ -114,7 +114,7 @@ def test_per_weights_are_ermrls_for_the_same_priorities():
 
 def test_prioritized_critic_loss_weights_huber_and_priorities():
     class Fake:
-        critic_loss, kappa, last_weights, sent = "weighted_mse", 1.0, None, None
+        td_loss, kappa, last_weights, sent = "weighted_mse", 1.0, None, None
 
         def update_priorities(self, td):
             self.sent = td
@@ -127,7 +127,7 @@ def test_prioritized_critic_loss_weights_huber_and_priorities():
     want = np.mean([0.25, 0.5 * 4, 0]) + np.mean([1.0, 0, 0.25 * 0.25])
     assert loss.item() == pytest.approx(want)
     np.testing.assert_allclose(b.sent, [1.0, 2.0, 0.5])
-    b.critic_loss = "huber"
+    b.td_loss = "huber"
     hub = lambda d: 0.5 * d * d if abs(d) <= 1 else abs(d) - 0.5
     want = np.mean([hub(0.5), hub(2.0), hub(0)]) + np.mean([hub(-1.0), hub(0), hub(0.5)])
     assert prioritized_critic_loss(b, q, y).item() == pytest.approx(want)

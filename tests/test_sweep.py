@@ -68,7 +68,7 @@ def test_replay_baselines_are_variants_with_their_settings(tmp_path):
     assert [(c.name, c.replay, c.explore) for c in cfgs] == [
         (f"sac-{v}-Hopper-v5-s0", v, "gaussian") for v in ("per", "lap", "pal", "ere", "cer")]
     assert cfgs[0].per.alpha == 0.7 and cfgs[3].ere.mode == "per_step"
-    assert [kinds.critic_loss(c) for c in cfgs] == ["mse", "huber", "pal", "mse", "mse"]
+    assert [kinds.td_loss(c) for c in cfgs] == ["mse", "huber", "pal", "mse", "mse"]
 
 
 @pytest.mark.parametrize("raw, message", [

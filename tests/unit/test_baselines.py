@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ermrl.algos.common import critic_loss, huber, mse
+from ermrl.algos import ALGOS
+from ermrl.algos.common import huber, mse, td_loss
 from ermrl.core.config import CERConfig, EREConfig, RunConfig
 from ermrl.core.errors import NonFiniteError
 from ermrl.core.types import Batch
@@ -232,22 +233,22 @@ def test_pal_gradient_equals_lap_expected_gradient_on_a_finite_dataset():
     alpha = 0.4
     p = np.maximum(np.abs(np.asarray(q[0] - y)), 1.0) ** alpha
     lap_grad = jax.grad(lambda q: jnp.sum(jnp.asarray(p / p.sum()) * huber(q[0] - y)))(q)
-    pal_grad = jax.grad(lambda q: critic_loss("pal", alpha)(q, y, None))(q)
+    pal_grad = jax.grad(lambda q: td_loss("pal", alpha)(q, y, None))(q)
     np.testing.assert_allclose(pal_grad, lap_grad, atol=1e-6)
 
 
 def test_unit_weights_give_exactly_the_mse_loss():
     rng = np.random.default_rng(11)
     q, y = jnp.asarray(rng.normal(size=(2, 16))), jnp.asarray(rng.normal(size=16))
-    weighted = critic_loss("mse")(q, y, jnp.ones(16))
-    assert float(weighted) == float(mse(q, y)) == float(critic_loss("mse")(q, y, None))
+    weighted = td_loss("mse")(q, y, jnp.ones(16))
+    assert float(weighted) == float(mse(q, y)) == float(td_loss("mse")(q, y, None))
     w = jnp.asarray(rng.uniform(size=16))
-    np.testing.assert_allclose(critic_loss("mse")(q, y, w),
+    np.testing.assert_allclose(td_loss("mse")(q, y, w),
                                np.sum(np.mean(np.asarray(w) * np.asarray(q - y) ** 2, -1)),
                                rtol=1e-6)
 
 
-@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("algo", list(ALGOS))
 def test_algorithms_report_the_larger_twin_td_error_per_sample(algo):
     """The priority hook: td_abs = max_j |Q_j(s, a) - y|, from the critics before the step."""
     cfg = RunConfig(algo=algo, hidden_sizes=(16, 16))

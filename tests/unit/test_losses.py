@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from ermrl.algos import ddpg, sac, td3
+from ermrl.algos import ALGOS, ddpg, sac, td3
 from ermrl.algos.common import LearnerSettings, soft_update, td_target
 from ermrl.algos.networks import Actor, Critic, GaussianActor, squashed_log_prob
 from ermrl.core.config import RunConfig
@@ -176,7 +176,7 @@ def test_sac_temperature_drives_entropy_to_target():
     assert np.mean(entropies) == pytest.approx(-1.0, abs=0.25)
 
 
-@pytest.mark.parametrize("make", [ddpg.make, td3.make, sac.make], ids=["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("make", [s.make for s in ALGOS.values()], ids=list(ALGOS))
 def test_train_step_is_update_then_behaviour_and_consumes_its_state(make):
     """The loop's fused call gives, bit for bit, the state and metrics of `update` and the
     behaviour that a separate call on the new state would, over several steps (TD3's delay
@@ -199,7 +199,7 @@ def test_train_step_is_update_then_behaviour_and_consumes_its_state(make):
         assert not any(x.is_deleted() for x in jax.tree.leaves(pure))
 
 
-@pytest.mark.parametrize("make", [ddpg.make, td3.make, sac.make], ids=["ddpg", "td3", "sac"])
+@pytest.mark.parametrize("make", [s.make for s in ALGOS.values()], ids=list(ALGOS))
 def test_init_holds_no_buffer_twice_and_compiles_to_the_same_bits(make):
     """Targets start equal to their networks but as copies: donating a state that held one
     buffer twice would fail. The engine compiles init (flax's eager init costs ~2 s a run): the

@@ -4,6 +4,7 @@ import dataclasses
 
 import pytest
 
+from ermrl.algos import ALGOS
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
 from ermrl.replay.sumtree import MinTree, SumTree
@@ -13,7 +14,7 @@ GIB = 2**30
 
 
 def test_the_papers_runs_fit_in_a_gib():
-    for algo in ("ddpg", "td3", "sac"):
+    for algo in ALGOS:
         for replay, explore in (("uniform", "gaussian"), ("erm", "an2n"), ("per", "gaussian")):
             cfg = RunConfig(algo=algo, replay=replay, explore=explore)  # 1M steps, HalfCheetah
             assert sum(memory.estimate(cfg, 17, 6).values()) < GIB, (algo, replay)

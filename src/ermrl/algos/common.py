@@ -121,7 +121,7 @@ def pal(delta: jax.Array, alpha: float, kappa: float = 1.0) -> jax.Array:
 CriticLoss = Callable[[jax.Array, jax.Array, Any], jax.Array]
 
 
-def critic_loss(kind: str, alpha: float = 0.4, kappa: float = 1.0) -> CriticLoss:
+def td_loss(kind: str, alpha: float = 0.4, kappa: float = 1.0) -> CriticLoss:
     """loss(q, y, weight) for q of shape (critics, batch): the batch mean per critic, summed.
 
     mse: squared TD error, times the importance weights when the replay gives them (PER);
@@ -149,21 +149,21 @@ class LearnerSettings(NamedTuple):
     lr: float = RunConfig.lr
     gamma: float = RunConfig.gamma
     tau: float = RunConfig.tau
-    critic_loss: str = "mse"
+    td_loss: str = "mse"
     """'mse' (importance-weighted where the batch has weights), 'huber' (LAP) or 'pal'."""
     lap: LAPConfig = LAPConfig()
     td3: TD3Config = TD3Config()
     sac: SACConfig = SACConfig()
 
     @classmethod
-    def of(cls, cfg: RunConfig, critic_loss: str = "mse") -> LearnerSettings:
-        """`critic_loss`: the one cfg's replay asks for (training.kinds.critic_loss)."""
-        return cls(cfg.hidden_sizes, cfg.lr, cfg.gamma, cfg.tau, critic_loss, cfg.lap, cfg.td3,
+    def of(cls, cfg: RunConfig, td_loss: str = "mse") -> LearnerSettings:
+        """`td_loss`: the one cfg's replay asks for (training.kinds.td_loss)."""
+        return cls(cfg.hidden_sizes, cfg.lr, cfg.gamma, cfg.tau, td_loss, cfg.lap, cfg.td3,
                    cfg.sac)
 
 
-def make_critic_loss(s: LearnerSettings) -> CriticLoss:
-    return critic_loss(s.critic_loss, s.lap.alpha, s.lap.min_priority)
+def make_td_loss(s: LearnerSettings) -> CriticLoss:
+    return td_loss(s.td_loss, s.lap.alpha, s.lap.min_priority)
 
 
 def td_abs(q: jax.Array, y: jax.Array) -> jax.Array:

@@ -24,7 +24,7 @@ from ermrl.algos.common import (
     adam_step,
     bundle,
     copy_tree,
-    make_critic_loss,
+    make_td_loss,
     soft_update,
     td_abs,
     td_target,
@@ -46,7 +46,7 @@ class DDPGState(flax.struct.PyTreeNode):
 def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=1)
     opt = optax.adam(cfg.lr)
-    loss = make_critic_loss(cfg)
+    loss = make_td_loss(cfg)
 
     def init(key: jax.Array) -> DDPGState:
         k_actor, k_critic, key = jax.random.split(key, 3)

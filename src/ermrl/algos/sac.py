@@ -26,7 +26,7 @@ from ermrl.algos.common import (
     adam_step,
     bundle,
     copy_tree,
-    make_critic_loss,
+    make_td_loss,
     soft_update,
     td_abs,
     td_target,
@@ -65,7 +65,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     actor = GaussianActor(cfg.hidden_sizes, act_dim, c.log_std_min, c.log_std_max)
     critic = Critic(cfg.hidden_sizes, n=2)
     opt = optax.adam(cfg.lr)
-    loss = make_critic_loss(cfg)
+    loss = make_td_loss(cfg)
     target_entropy = -float(act_dim) if c.target_entropy is None else c.target_entropy
     auto = c.alpha is None
 

@@ -23,7 +23,7 @@ from ermrl.algos.common import (
     adam_step,
     bundle,
     copy_tree,
-    make_critic_loss,
+    make_td_loss,
     soft_update,
     td_abs,
     td_target,
@@ -54,7 +54,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
     actor, critic = Actor(cfg.hidden_sizes, act_dim), Critic(cfg.hidden_sizes, n=2)
     q1 = Critic(cfg.hidden_sizes, n=1)  # the first twin's parameters, sliced, for the actor
     opt = optax.adam(cfg.lr)
-    loss = make_critic_loss(cfg)
+    loss = make_td_loss(cfg)
     c = cfg.td3
 
     def init(key: jax.Array) -> TD3State:

@@ -80,7 +80,7 @@ class PrioritizedReplayBuffer(ErmrlReplayBuffer):
 
     kind, group, needs_progress = "per", ("per", PERConfig), True
     needs_algorithm = PRIORITIZED_ALGOS
-    critic_loss = "weighted_mse"
+    td_loss = "weighted_mse"
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, per: PERConfig) -> Any:
         self.per = per  # beta's schedule is set again by start_learning
@@ -99,7 +99,7 @@ class LAPReplayBuffer(ErmrlReplayBuffer):
 
     kind, group = "lap", ("lap", LAPConfig)
     needs_algorithm = PRIORITIZED_ALGOS
-    critic_loss = "huber"
+    td_loss = "huber"
 
     def _make(self, capacity: int, obs_dim: int, act_dim: int, lap: LAPConfig) -> Any:
         c = self.lap = lap

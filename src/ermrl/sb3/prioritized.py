@@ -22,7 +22,7 @@ def prioritized_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], targe
     max over the critics of |d| back to the buffer as the new priorities."""
     d = th.cat([q - target_q for q in current_q], dim=1)  # (batch, critics)
     buffer.update_priorities(d.detach().abs().max(dim=1).values.cpu().numpy())
-    if buffer.critic_loss == "huber":
+    if buffer.td_loss == "huber":
         k, a = buffer.kappa, d.abs()
         per_row = th.where(a <= k, 0.5 * d**2, k * (a - 0.5 * k))
     else:
@@ -43,7 +43,8 @@ class _Prioritized(_Ermrl):
 
     def _setup_model(self) -> None:
         super()._setup_model()
-        if not hasattr(self.replay_buffer, "critic_loss"):
+        # SB3's own buffers, and ermrl's that are not prioritized, declare no TD loss
+        if getattr(self.replay_buffer, "td_loss", None) is None:
             raise ValueError(f"{type(self).__name__} needs a prioritized buffer: "
                              "PrioritizedReplayBuffer or LAPReplayBuffer (ermrl.sb3)")
 

@@ -89,7 +89,9 @@ class Engine:
             self.guards.fail(f"non-finite action {np.asarray(action).tolist()} at step {t}")
         return action, key
 
-    def act(self, t: int) -> tuple[np.ndarray, bool]:
+    def behaviour_action(self, t: int) -> tuple[np.ndarray, bool]:
+        """The action executed at step t and its key flag: explored (Agent.act is the greedy
+        one, for evaluation)."""
         if t < self.cfg.warmup_steps:  # uniform random warm-up, never key (docs/method.md §3)
             return self.rng.uniform(-1.0, 1.0, self.act_dim), False
         return self.explore(t, *self.behaviour())
@@ -114,7 +116,7 @@ class Engine:
             self.obs, _ = self.env.reset()
 
     def env_step(self, t: int) -> None:
-        action, key = self.act(t)
+        action, key = self.behaviour_action(t)
         next_obs, reward, terminated, truncated = self.transition(action)
         self.store(action, reward, next_obs, terminated, key, truncated)
         self.advance(reward, next_obs, terminated or truncated)

@@ -1,7 +1,7 @@
 """A run's kinds, looked up by the names its config gives: --algo in `algos.ALGOS`, --replay in
 `replay.REPLAYS`, --explore in `explore.EXPLORERS`, each declared once in its own package. Here
 is only what follows from the three together: the settings groups a run reads, the critic loss
-its replay asks of its algorithm, the checks of the combination, and the built parts.
+its replay asks of its algorithm (the TD loss), the checks of the combination, and the built parts.
 
 An unknown name is one line naming the known ones, never a fallback."""
 
@@ -48,7 +48,7 @@ def comparable(config: dict[str, Any]) -> dict[str, Any]:
     return results.comparable(config, read)
 
 
-def critic_loss(cfg: RunConfig) -> str:
+def td_loss(cfg: RunConfig) -> str:
     """'mse' (importance-weighted where the batch has weights), 'huber' (LAP) or 'pal'."""
     return kinds.loss(replay_spec(cfg.replay), ReplaySettings.of(cfg))
 
@@ -66,7 +66,7 @@ def validate(cfg: RunConfig) -> None:
 
 
 def learner_settings(cfg: RunConfig) -> LearnerSettings:
-    return LearnerSettings.of(cfg, critic_loss(cfg))
+    return LearnerSettings.of(cfg, td_loss(cfg))
 
 
 def make_agent(cfg: RunConfig, obs_dim: int, act_dim: int) -> Agent:
