@@ -357,3 +357,19 @@ def test_an_erm_buffer_nobody_flags_warns_once():
         w.simplefilter("error")
         for o, n, a, r, k in stream(1500):
             flagged.add(o, n, a, np.array([r]), np.array([False]), [{"erm_key": k}])
+
+
+def test_the_prioritized_train_bodies_are_pinned_to_the_sb3_they_copy():
+    """PERTD3/PERSAC's train() are copies of SB3's (it has no hook for the critic loss): the
+    installed SB3's source must be the one they were copied from, or they are read again."""
+    import hashlib
+    import inspect
+
+    from stable_baselines3 import SAC, TD3
+
+    from ermrl.sb3.prioritized import COPIED
+
+    now = {f"{c.__name__}.train": hashlib.sha256(inspect.getsource(c.train).encode()).hexdigest()[:16]
+           for c in (TD3, SAC)}
+    assert now == COPIED, ("SB3's train() changed since ermrl.sb3.prioritized copied it: bring "
+                           "the copies in line with the new source, then update COPIED")

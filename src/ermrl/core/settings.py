@@ -88,7 +88,7 @@ class AN2NConfig:
     """SAC: multiplier of the behaviour variance (or std: sac_scale_target) in non-key states."""
     sac_scale_target: Literal["std", "variance"] = "variance"
     """SAC: scale the variance by c ('variance': the std by sqrt(c), the paper's words) or the
-    std by c ('std', ermrl's earlier default); docs/decisions.md says why."""
+    std by c ('std'); docs/decisions.md says why the variance."""
     score: Literal[
         "return_to_go", "return_to_go_no_bootstrap", "critic_q", "episode_return"
     ] = "return_to_go"

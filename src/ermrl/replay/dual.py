@@ -75,8 +75,8 @@ class DualReplay(LoopHooks):
         sampler.on_add(slot)
 
     def state(self) -> dict:
-        # The storages under the keys checkpoints have always had; a sampler's own state
-        # (PER's leaves) beside them only where it has one.
+        # The two storages, and a sampler's own state (PER's leaves) beside them only where it
+        # has one.
         s = {"key": self.key.state(), "non": self.non.state(),
              "window": {"key_batch": list(self.key_batch)}}
         for name, sampler in zip(("key_sampler", "non_sampler"), self.samplers):

@@ -66,7 +66,8 @@ class ErmrlReplayBuffer(ReplayBuffer):
     group_defaults: ClassVar[dict[str, Any]] = {}  # where ermrl.sb3's differ from ermrl's
     needs_progress = False  # does sampling depend on t/T?
     needs_algorithm: str | None = None  # which algorithms can serve it (None: any)
-    nstep: list[NStep] | None = None  # n_steps > 1: each env's own (on the class for old pickles)
+    nstep: list[NStep] | None = None  # n_steps > 1: each env's own (a class default too, so that
+    # a buffer pickled before the attribute existed loads with it)
 
     def __init__(
         self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,

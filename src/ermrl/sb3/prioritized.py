@@ -1,6 +1,11 @@
 """SB3's SAC, TD3 and DDPG for PER and LAP (docs/sb3.md): importance weights in the critic loss
 (PER) or LAP's Huber loss, and priorities from the TD errors, as ermrl's own algorithms do.
 Their train() is SB3's, with the critic loss replaced; nothing else changes.
+
+SB3's train() computes its loss inline, with no hook to replace it, so the two bodies here are
+copies. `COPIED` pins each to the SB3 source it was copied from (a SHA-256 of
+`inspect.getsource`); a test fails when the installed SB3's differs, so a new SB3 is read and
+the copy brought along before it is used, never drifting unseen.
 """
 
 from __future__ import annotations
@@ -14,6 +19,9 @@ from stable_baselines3.common.utils import polyak_update
 
 from ermrl.sb3.base import _Ermrl
 from ermrl.sb3.buffers import PrioritizedReplayBuffer
+
+# SB3 2.9.2's train() bodies that _PrioritizedTD3.train and _PrioritizedSAC.train copy
+COPIED = {"TD3.train": "4f3638f813b0efba", "SAC.train": "0ac7abe1c18ba7fe"}
 
 
 def prioritized_critic_loss(buffer: Any, current_q: tuple[th.Tensor, ...], target_q: th.Tensor,

@@ -110,7 +110,7 @@ class Run:
     def _train_columns(self) -> list[str]:
         e = self.engine
         cols = ["step", "episodes", "episode_return", "steps_per_sec", *e.agent.metric_names]
-        if self.cfg.updates_per_step > 1:  # only then: files of N = 1 runs stay as they were
+        if self.cfg.updates_per_step > 1:  # a column only where a step has several updates
             cols.append("updates")
         return [*cols, *e.explorer.train_columns, *e.replay.train_columns]
 
