@@ -38,6 +38,20 @@ class ExplorerSpec:
     make: Callable[[ExploreSettings, int, bool], Explorer]
     """(settings, obs_dim, stochastic policy) -> the explorer."""
     groups: frozenset[str] = frozenset()
+    memory: Callable[[ExploreSettings, int, int, int], int] | None = None
+    """(settings, obs_dim, evaluation rounds, total steps) -> the bytes it holds at its
+    fullest, for the memory check; None where that is nothing worth counting."""
+
+    @property
+    def label(self) -> str:
+        return self.name.upper()
+
+
+def _an2n_memory(s: ExploreSettings, obs_dim: int, evals: int, total_steps: int) -> int:
+    """The dilemma memory's float32 rows and the quantile gate's float64 window."""
+    a = s.an2n
+    return (min(a.dilemma_capacity, a.k_dilemma * evals) * obs_dim * 4
+            + min(a.quantile_window, total_steps) * 8)
 
 
 EXPLORERS: dict[str, ExplorerSpec] = {spec.name: spec for spec in (
@@ -47,7 +61,7 @@ EXPLORERS: dict[str, ExplorerSpec] = {spec.name: spec for spec in (
     # its key schedule (prt_start, prt_end) lives in the erm group
     ExplorerSpec("an2n", lambda s, obs_dim, stochastic: AN2N(s.an2n, s.erm, obs_dim, stochastic,
                                                              s.gamma),
-                 frozenset({"erm", "an2n"})),
+                 frozenset({"erm", "an2n"}), memory=_an2n_memory),
 )}
 
 

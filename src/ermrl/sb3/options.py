@@ -82,10 +82,9 @@ def check_like_cli(owner: str, **options: Any) -> None:
     """Refuse `options` (RunConfig's field names, unset ones left at its defaults) with the
     checks `ermrl train` applies to its flags, in one line naming the option and its value."""
     fields = {RUN_FIELD.get(k, k): v for k, v in options.items() if v is not None}
-    # ERM without AN2N is allowed here (an env wrapper can flag key transitions; unflagged, the
-    # buffer warns), so the CLI's "erm needs --explore an2n" must not fire.
-    if fields.get("replay") == "erm":
-        fields.setdefault("explore", "an2n")
+    # A buffer takes key flags from anyone here (AN2N's algorithms, or an env wrapper; an
+    # unflagged ERM buffer warns), so the CLI's "erm needs --explore an2n" must not fire.
+    fields.setdefault("explore", "an2n")
     try:
         kinds.validate(RunConfig(**fields))
     except ConfigError as e:

@@ -22,6 +22,7 @@ from pathlib import Path
 
 from ermrl.core.config import RunConfig
 from ermrl.core.errors import ConfigError
+from ermrl.explore import ExploreSettings, explorer_spec
 from ermrl.replay import ReplaySettings, replay_spec, sampler_spec
 from ermrl.replay.sumtree import level_sizes
 from ermrl.training import kinds
@@ -56,10 +57,11 @@ def estimate(cfg: RunConfig, obs_dim: int, act_dim: int) -> dict[str, int]:
               + critics * _mlp([obs_dim + act_dim, *widths, 1]))
     parts = {"replay": replay, "networks": params * 4 * 8,
              "batches": cfg.batch_size * (row + 4 * 4 * sum(widths) * (1 + 2 * critics))}
-    if cfg.explore == "an2n":
-        a, evals = cfg.an2n, cfg.total_steps // cfg.eval_every + 1
-        parts["AN2N"] = (min(a.dilemma_capacity, a.k_dilemma * evals) * obs_dim * 4
-                         + min(a.quantile_window, cfg.total_steps) * 8)
+    explorer = explorer_spec(cfg.explore)
+    if explorer.memory is not None:
+        evals = cfg.total_steps // cfg.eval_every + 1
+        parts[explorer.label] = explorer.memory(ExploreSettings.of(cfg), obs_dim, evals,
+                                                cfg.total_steps)
     return parts | {"runtime": RUNTIME}
 
 
