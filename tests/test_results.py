@@ -78,3 +78,34 @@ def test_a_csv_log_refuses_a_value_it_has_no_column_for(tmp_path):
         with pytest.raises(ValueError, match="no column for key_fracton_batch"):
             log.row({"step": 2, "key_fracton_batch": 0.25})
     assert (tmp_path / "t.csv").read_text().splitlines() == ["step,key_fraction_batch", "1,0.25"]
+
+
+def _events(folder):
+    """(tag, step) of every scalar in a TensorBoard folder's event files (TFRecord framing)."""
+    import struct
+
+    from tensorboardX.proto import event_pb2
+
+    seen = []
+    for path in sorted(folder.glob("events.out.tfevents.*")):
+        data = path.read_bytes()
+        at = 0
+        while at < len(data):
+            (n,) = struct.unpack("<Q", data[at:at + 8])
+            event = event_pb2.Event.FromString(data[at + 12:at + 12 + n])
+            at += 12 + n + 4
+            seen += [(v.tag, event.step) for v in event.summary.value]
+    return seen
+
+
+def test_a_resumed_run_writes_no_tensorboard_step_twice(tmp_path):
+    """The resume trains again from its step-200 checkpoint; TensorBoard had steps to 400."""
+    pytest.importorskip("tensorboardX")
+    run = loop.run(tiny(tmp_path / "tb", env="Pendulum-v1", total_steps=400, tensorboard=True,
+                        checkpoint_every=200, keep_checkpoint=True, eval_every=100))
+    first = _events(run / "tb")
+    (run / results.DONE).unlink()
+    loop.resume(run)
+    both = _events(run / "tb")
+    assert len(both) == len(set(both)) and set(first) == set(both)  # nothing twice, nothing lost
+    assert {s for t, s in both if t == "eval/mean_return"} == {0, 100, 200, 300, 400}

@@ -31,18 +31,13 @@ from ermrl.training.envs import action_bounds, check_import, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
 from ermrl.training.logwindow import LogWindow
 from ermrl.training.policy import FILENAME, save_policy
+from ermrl.training.tracking import TensorBoard
 
 log = logging.getLogger("ermrl")
 
 
-def _tensorboard(cfg: RunConfig, run_dir: Path) -> Any:
-    if not cfg.tensorboard:
-        return None
-    from tensorboardX import SummaryWriter
-
-    # tensorboardX opens its event files by path: the folder is made (or checked not to be a
-    # link) here, and the event file's name is new at each start (time and host).
-    return SummaryWriter(str(Folder(run_dir).sub("tb").make().path))
+def _tensorboard(cfg: RunConfig, run_dir: Path) -> TensorBoard | None:
+    return TensorBoard(run_dir) if cfg.tensorboard else None
 
 
 class Run:
@@ -121,7 +116,7 @@ class Run:
         self.last_eval = row["mean_return"]
         self.eval_log.row(row)
         if self.tb is not None:
-            self.tb.add_scalar("eval/mean_return", row["mean_return"], t)
+            self.tb.log("eval", {"mean_return": row["mean_return"]}, t)
         if self.to_record and self.to_record[0] <= t:
             self.to_record = [s for s in self.to_record if s > t]
             states = np.concatenate([ep.states for ep in episodes])
@@ -138,9 +133,7 @@ class Run:
         e.window = LogWindow(t_start=t)
         self.train_log.row(row)
         if self.tb is not None:
-            for k, v in row.items():
-                if k != "step" and isinstance(v, float | int):
-                    self.tb.add_scalar(f"train/{k}", v, t)
+            self.tb.log("train", row, t)
 
     # -- checkpoints -----------------------------------------------------------------------------
     def snapshot(self, t: int) -> checkpoint.Snapshot:
