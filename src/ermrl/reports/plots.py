@@ -72,11 +72,13 @@ def _band(ax: plt.Axes, evals: pd.DataFrame, names: list[str], text: str,
 
 
 def _finish(ax: plt.Axes, title: str, below: bool = False) -> None:
-    """`below`: the legend under the axes, where the paper's long labels cover no curve."""
+    """`below`: the legend under the axes (the paper's long labels would cover the curves'
+    ends, or run past the figure's edge)."""
     ax.set(title=title, xlabel="environment steps", ylabel="evaluation return")
-    if ax.lines:
-        ax.legend(**(dict(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.25)) if below
-                     else dict(fontsize=8)))
+    if ax.lines and below:
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.25))
+    elif ax.lines:
+        ax.legend(fontsize=8)
     else:
         ax.text(0.5, 0.5, "no finished runs", ha="center", transform=ax.transAxes)
 

@@ -38,20 +38,27 @@ class Engine:
     def __init__(self, cfg: RunConfig, env: Any, eval_env: Any, obs_dim: int, act_dim: int,
                  replay: Replay | None = None, explorer: Explorer | None = None,
                  hint: Callable[[], str] = lambda: "") -> None:
-        self.cfg, self.env, self.eval_env, self.act_dim = cfg, env, eval_env, act_dim
+        self.cfg = cfg
+        self.env, self.eval_env = env, eval_env
+        self.act_dim = act_dim
         self.agent = kinds.make_agent(cfg, obs_dim, act_dim)
         self.guards = Guards(self.agent, hint)
-        self.replay: Replay = make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg)) \
-            if replay is None else replay  # `is None`, not `or`: an empty replay is falsy
-        self.explorer: Explorer = explorer if explorer is not None else make_explorer(
-            ExploreSettings.of(cfg), obs_dim, self.agent.stochastic)
+        if replay is None:  # `is None`, not `or`: an empty replay is falsy
+            replay = make_replay(cfg.replay, obs_dim, act_dim, ReplaySettings.of(cfg))
+        self.replay: Replay = replay
+        if explorer is None:
+            explorer = make_explorer(ExploreSettings.of(cfg), obs_dim, self.agent.stochastic)
+        self.explorer: Explorer = explorer
         self.rng = np.random.default_rng(cfg.seed)
         self.state = jax.jit(self.agent.init)(jax.random.PRNGKey(cfg.seed))  # eager: ~2 s a run
         self.obs, _ = env.reset(seed=cfg.seed)
         eval_env.reset(seed=cfg.seed + 100)
         self.env_rng: dict | None = None  # the train env's RNG just before its latest reset
         self.window = LogWindow()
-        self.episodes, self.ep_return, self.t, self.at_boundary = 0, 0.0, 0, True
+        self.episodes = 0  # finished since the run began
+        self.ep_return = 0.0  # of the episode under way
+        self.t = 0
+        self.at_boundary = True  # the latest step ended an episode (or none was taken yet)
         self.next_behaviour: Any = None  # behaviour(state, obs), when the latest update made it
 
     # -- evaluation rounds: the greedy policy's episodes, and what AN2N learns from them ---------
