@@ -72,3 +72,12 @@ def test_every_replay_kind_declares_what_a_run_reads(replay):
     kinds.validate(cfg)
     assert kinds.groups_read(cfg) <= set(SETTINGS_GROUPS)
     assert kinds.td_loss(cfg) in ("mse", "huber", "pal")
+
+
+def test_each_sb3_buffer_serves_a_declared_replay_kind():
+    pytest.importorskip("stable_baselines3")
+    from ermrl.sb3 import BUFFERS
+
+    # six classes, one kind each: a kind named twice would drop a class from the mapping
+    assert set(BUFFERS) <= set(REPLAYS) and len(BUFFERS) == 6
+    assert all(b.kind == kind for kind, b in BUFFERS.items())

@@ -147,5 +147,6 @@ class CERReplayBuffer(ErmrlReplayBuffer):
                               extra=c.total == "bs+1")
 
 
-BUFFERS = {"linear": LinearReplayBuffer, "erm": ERMReplayBuffer, "per": PrioritizedReplayBuffer,
-           "lap": LAPReplayBuffer, "ere": EREReplayBuffer, "cer": CERReplayBuffer}
+# each class names the --replay kind it serves (`kind`), checked against replay.REPLAYS by a test
+BUFFERS = {b.kind: b for b in (LinearReplayBuffer, ERMReplayBuffer, PrioritizedReplayBuffer,
+                               LAPReplayBuffer, EREReplayBuffer, CERReplayBuffer)}
