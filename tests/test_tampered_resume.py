@@ -120,3 +120,15 @@ def test_the_migration_drops_format_1s_infinite_similarities():
     assert comp["replay"]["window"] == {"key_batch": [0.25]}
     assert ckformat.migrate(1, {"logs": {"eval": 3, "train": 4}})["logs"] == {
         "eval": {"bytes": 3, "sha256": None}, "train": {"bytes": 4, "sha256": None}}
+
+
+def test_steps_to_record_past_the_runs_end_are_a_checkpoint_field_like_any():
+    """--record-states may name a step past total_steps (never reached): a checkpoint that
+    keeps it is well formed; a step the run never planned is not."""
+    from safetensors import safe_open
+
+    with safe_open(str(FORMAT1 / checkpoint.FILENAME), framework="numpy") as f:
+        meta = ckformat.migrate(1, json.loads(f.metadata()["ermrl"])["meta"])
+    ckformat.check({**meta, "to_record": [2_000_000]}, 800, (300, 2_000_000), FORMAT1)
+    with pytest.raises(ckformat.CheckpointError, match="the field 'to_record'"):
+        ckformat.check({**meta, "to_record": [500]}, 800, (300,), FORMAT1)

@@ -230,7 +230,7 @@ def load_for(run_dir: Path, cfg: RunConfig, obs_dim: int, act_dim: int) -> tuple
     if results.is_done(run_dir):
         raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
     arrays, meta = read(run_dir)
-    ckformat.check(meta, cfg.total_steps, Path(run_dir) / FILENAME)
+    ckformat.check(meta, cfg.total_steps, cfg.record_states, Path(run_dir) / FILENAME)
     ours = kinds.comparable(to_dict(cfg))
     theirs = kinds.comparable(meta.get("config", {}))
     if ours != theirs:

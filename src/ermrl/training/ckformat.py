@@ -83,13 +83,17 @@ def _logs_ok(logs: Any) -> bool:
         and (v.get("sha256") is None or isinstance(v.get("sha256"), str)) for v in logs.values())
 
 
-def check(meta: dict[str, Any], total_steps: int, where: Path) -> None:
-    """Every field a resume reads, by type and range; one CheckpointError naming the first bad."""
+def check(meta: dict[str, Any], total_steps: int, record_states: tuple[int, ...],
+          where: Path) -> None:
+    """Every field a resume reads, by type and range; one CheckpointError naming the first bad.
+    `to_record` is what remains of the run's --record-states (which may lie past its end)."""
+    planned = set(record_states)
     rules: list[tuple[str, Any]] = [
         ("step", lambda v: _int(v, 0, total_steps)),
         ("episodes", lambda v: _int(v, 0, total_steps)),
         ("last_eval", lambda v: isinstance(v, int | float) and not isinstance(v, bool)),
-        ("to_record", lambda v: isinstance(v, list) and all(_int(x, 0, total_steps) for x in v)),
+        ("to_record", lambda v: isinstance(v, list) and all(_int(x, 0, math.inf) and x in planned
+                                                              for x in v)),
         ("rng", _rng_ok), ("eval_env_rng", _rng_ok),
         ("env_rng", lambda v: v is None or _rng_ok(v)),
         ("dims", lambda v: isinstance(v, list) and len(v) == 2
