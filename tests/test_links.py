@@ -241,3 +241,31 @@ def test_the_scan_finds_what_it_looks_for(tmp_path):
                      "open('x')\np.open('rb')\nos.open('x', os.O_RDONLY)\n's'.replace('a', 'b')\n")
     names = sorted(n for _, n, _ in _writes(probe, tmp_path))
     assert names == ["open", "open", "open", "replace", "rmtree", "unlink", "write_text"]
+
+
+def test_a_fifo_where_a_log_goes_is_refused_without_waiting(tmp_path):
+    os.mkfifo(tmp_path / "x.log")
+    with pytest.raises(UnsafePath, match="is not a regular file"):
+        Folder(tmp_path).append("x.log", truncate_to=0)
+
+
+def test_a_log_shorter_than_its_cut_is_refused_never_padded(tmp_path):
+    (tmp_path / "eval.csv").write_text("step\n")
+    with pytest.raises(UnsafePath, match="is shorter than the 50 bytes"):
+        Folder(tmp_path).append("eval.csv", truncate_to=50)
+    assert (tmp_path / "eval.csv").read_text() == "step\n"
+
+
+def test_overwrite_replaces_a_hard_linked_log_without_writing_into_it(tmp_path, unfinished):
+    """The logs go whole under --overwrite (unlinked), so a hard link to them is no hazard."""
+    run = tmp_path / "run"
+    shutil.copytree(unfinished, run)
+    target = _outside(tmp_path, False)
+    shutil.copy(run / "eval.csv", target)
+    (run / "eval.csv").unlink()
+    os.link(target, run / "eval.csv")
+    before = target.read_bytes()
+    assert main(["train", "--env", "Pendulum-v1", "--total-steps", "200", "--warmup-steps",
+                 "100", "--eval-every", "100", "--eval-episodes", "1", "--hidden-sizes", "8",
+                 "8", "--overwrite", "--out", str(run), "--no-progress"]) == 0
+    assert target.read_bytes() == before and os.stat(target).st_nlink == 1

@@ -80,6 +80,7 @@ def _rewrite_checkpoint(run: Path, change) -> None:
     ("rng", {"bit_generator": "RandomState", "state": {}}, "the field 'rng'"),
     ("logs", {"eval": 5}, "the field 'logs'"),
     ("to_record", [-1], "the field 'to_record'"),
+    ("config", "x", "the field 'config'"),
 ])
 def test_a_crafted_checkpoint_field_is_one_line(tmp_path, capsys, stopped, field, value, says):
     run = _copy(stopped, tmp_path)

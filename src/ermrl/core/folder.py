@@ -170,9 +170,12 @@ class Folder:
         """A descriptor on a regular file with one name, created if missing."""
         where, leaf = self._leaf(name)
         with where._fd(create=True) as fd:
-            where._lstat(fd, leaf)
+            st = where._lstat(fd, leaf)
+            if st is not None and (refusal := _not_in_place(where / leaf, st)):
+                raise refusal  # before the open: opening a FIFO to write waits for a reader
             try:
-                ffd = os.open(leaf, flags | os.O_CREAT | os.O_NOFOLLOW, 0o666, dir_fd=fd)
+                ffd = os.open(leaf, flags | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK, 0o666,
+                              dir_fd=fd)
             except OSError as e:
                 if e.errno == errno.ELOOP:
                     raise _refuse_link(where / leaf) from None
@@ -186,6 +189,9 @@ class Folder:
         """`name` opened to append text, first cut back to `truncate_to` bytes if given."""
         fd = self._open_in_place(name, os.O_WRONLY | os.O_APPEND)
         try:
+            if truncate_to is not None and truncate_to > os.fstat(fd).st_size:
+                raise UnsafePath(f"'{self / name}' is shorter than the {truncate_to} bytes it "
+                                 "should be cut back to; it changed since it was checked")
             if truncate_to is not None:
                 os.ftruncate(fd, truncate_to)
             return os.fdopen(fd, "a", newline="", encoding="utf-8")

@@ -18,6 +18,7 @@ import hashlib
 import io
 import json
 import math
+import os
 from collections.abc import Callable
 from importlib import metadata
 from pathlib import Path
@@ -100,7 +101,8 @@ def create_run_dir(path: Path, overwrite: bool) -> RunLock:
     check_run_dir(path, overwrite)
     folder = Folder(path)
     if overwrite and path.is_dir():  # a link anywhere inside refuses the run before it locks
-        check_writable(path)  # or removes anything
+        folder.check_tree()  # or removes anything; the logs go whole, so only the LOCK is
+        folder.check_in_place((LOCK,))  # written in place
     folder.make()
     lock = RunLock(path).acquire()
     if overwrite:
@@ -216,6 +218,9 @@ class CsvLog:
         self.size += len(data)
 
     def mark(self) -> dict[str, Any]:
+        """Its length and digest for a checkpoint, once its rows are on disk (fsync): a power
+        cut must not leave a checkpoint whose logs are shorter than it says."""
+        os.fsync(self.file.fileno())
         return {"bytes": self.size, "sha256": self.sha.hexdigest()}
 
     def close(self) -> None:

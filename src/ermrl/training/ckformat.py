@@ -100,6 +100,7 @@ def check(meta: dict[str, Any], total_steps: int, record_states: tuple[int, ...]
          and all(_int(x, 1, 2**31) for x in v)),
         ("logs", _logs_ok),
         ("window", lambda v: isinstance(v, dict)), ("components", lambda v: isinstance(v, dict)),
+        ("config", lambda v: isinstance(v, dict)),
     ]
     for name, ok in rules:
         if not ok(meta.get(name)):

@@ -25,7 +25,7 @@ from ermrl.core.folder import Folder
 from ermrl.core.progress import Progress
 from ermrl.core.threads import held_core
 from ermrl.core.types import Explorer, Replay
-from ermrl.training import checkpoint, kinds, memory
+from ermrl.training import checkpoint, kinds, memory, tracking
 from ermrl.training.engine import Engine
 from ermrl.training.envs import action_bounds, check_import, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
@@ -59,6 +59,7 @@ class Run:
         self.cfg, self.run_dir = cfg, cfg.run_dir()
         if resume:
             results.check_writable(self.run_dir)
+            tracking.check(self.run_dir)
         env, eval_env = make_env(cfg.env, cfg.max_episode_steps), make_env(cfg.env,
                                                                            cfg.max_episode_steps)
         obs_dim, act_dim = env_dims(env)

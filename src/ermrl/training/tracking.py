@@ -44,6 +44,11 @@ class TensorBoard:
         self.writer.close()
 
 
+def check(run_dir: Path) -> None:
+    """Before a resume writes anything: the last steps sent are readable (or none were)."""
+    _read_logged(Path(run_dir) / "tb" / LOGGED)
+
+
 def _read_logged(path: Path) -> dict[str, int]:
     """The last step sent of each section; nothing where none was (a first session)."""
     if reading.regular_size(path) is None:
