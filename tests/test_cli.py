@@ -70,7 +70,7 @@ BAD = [
     (["--total-steps", "ten"], "Error parsing --total-steps"),
     (["--seed", "-1"], "--seed must be in [0, 2**63 - 1], got -1"),
     (["--seed", str(2**63)], f"--seed must be in [0, 2**63 - 1], got {2**63}"),
-    (["--algo", "ppo"], "invalid choice 'ppo'"),
+    (["--algo", "ppo"], "--algo must be one of ddpg, td3, sac, random or an import path"),
     (["--bogus-flag", "1"], "Unrecognized options: --bogus-flag"),
     (["--replay", "erm"], "erm needs --explore an2n"),
     (["--gamma", "1.5"], "--gamma must be in [0, 1]"),
@@ -199,7 +199,8 @@ def test_user_env_by_class_or_registering_module(tmp_path, env_id, monkeypatch):
 @pytest.mark.parametrize("kw, message", [
     ({"total_steps": "1000"}, "--total-steps must be int, got '1000'"),
     ({"hidden_sizes": [64, 64]}, "--hidden-sizes must be tuple[int, ...], got [64, 64]"),
-    ({"algo": "ppo"}, "--algo must be one of ddpg, td3, sac, random, got 'ppo'"),
+    ({"algo": "ppo"}, "--algo must be one of ddpg, td3, sac, random or an import path "
+                      "'package.module:NAME' (docs/extending.md), got 'ppo'"),
 ])
 def test_python_api_refuses_wrong_types_before_writing(tmp_path, kw, message):
     import ermrl

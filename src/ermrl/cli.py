@@ -13,7 +13,7 @@ import sys
 import textwrap
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Literal, TypeVar
+from typing import Any, Literal, TypeVar
 
 import tyro
 
@@ -103,10 +103,36 @@ def expand_shorthands(args: Sequence[str]) -> list[str]:
     return out
 
 
+def named_kinds(args: Sequence[str]) -> dict[str, Any]:
+    """The kinds a command line names by import path, as a config dict (plugins.load's)."""
+    from ermrl.core.fields import is_import_path
+
+    out: dict[str, Any] = {}
+    for flag, keys in (("--algo", ("algo",)), ("--replay", ("replay",)),
+                       ("--erm.within-buffer", ("erm", "within_buffer"))):
+        for i, a in enumerate(args):
+            head, eq, value = a.partition("=")
+            if head.replace("_", "-") != flag:
+                continue
+            v = value if eq else (args[i + 1] if i + 1 < len(args) else "")
+            if is_import_path(v):
+                node = out
+                for k in keys[:-1]:
+                    node = node.setdefault(k, {})
+                node[keys[-1]] = v
+    return out
+
+
 def cmd_train(args: Sequence[str]) -> int:
     from ermrl.core.config import RunConfig
 
-    cfg = parse(RunConfig, expand_shorthands(args), "ermrl train")
+    args = expand_shorthands(args)
+    cls: type[RunConfig] = RunConfig
+    if kinds := named_kinds(args):  # your own kinds bring their settings groups to the flags
+        from ermrl.training import plugins
+
+        cls = plugins.load(kinds, where="the command line")
+    cfg = parse(cls, args, "ermrl train")
     from ermrl.training.loop import run
 
     return _done(run(cfg))
@@ -133,8 +159,9 @@ class ResumeArgs:
     """Hold the resumed run to this core, or 'auto' (see train's --cpu; the result does not
     change)."""
     allow_import: tuple[str, ...] = ()
-    """Modules that the run's 'module:Class' env may import (its code runs): a run folder's
-    config.json is not trusted, so nothing it names is imported without this."""
+    """Modules that the run's 'module:Class' env, or its algorithm or replay from someone's
+    package ('package.module:NAME'), may import (their code runs): a run folder's config.json
+    is not trusted, so nothing it names is imported without this."""
 
 
 def cmd_resume(args: Sequence[str]) -> int:

@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from types import MappingProxyType
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import optax
 
-from ermrl.core.config import RunConfig
+from ermrl.core.config import RunConfig, plugin_groups
 from ermrl.core.settings import LAPConfig, SACConfig, TD3Config
 
 Params = Any
@@ -154,12 +155,15 @@ class LearnerSettings(NamedTuple):
     lap: LAPConfig = LAPConfig()
     td3: TD3Config = TD3Config()
     sac: SACConfig = SACConfig()
+    groups: Mapping[str, Any] = MappingProxyType({})
+    """The settings groups of kinds from the user's own package, by name (an algorithm of
+    your own reads its `AlgoSpec.settings` here; core.config.with_groups)."""
 
     @classmethod
     def of(cls, cfg: RunConfig, td_loss: str = "mse") -> LearnerSettings:
         """`td_loss`: the one cfg's replay asks for (training.kinds.td_loss)."""
         return cls(cfg.hidden_sizes, cfg.lr, cfg.gamma, cfg.tau, td_loss, cfg.lap, cfg.td3,
-                   cfg.sac)
+                   cfg.sac, MappingProxyType(plugin_groups(cfg)))
 
 
 def make_td_loss(s: LearnerSettings) -> CriticLoss:

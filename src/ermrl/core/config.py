@@ -8,6 +8,7 @@ settings.py, the constraint vocabulary in fields.py, and checks.py applies them.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import re
 from dataclasses import dataclass, field, is_dataclass
 from pathlib import Path
@@ -26,6 +27,8 @@ from ermrl.core.fields import (
     WIDTHS,
     Check,
     checked,
+    is_import_path,
+    kind_check,
     within,
 )
 from ermrl.core.settings import (
@@ -39,15 +42,27 @@ from ermrl.core.settings import (
     TD3Config,
 )
 
-# The CLI's vocabulary of kinds (tyro offers these choices); each is declared, with what it
-# does, in its own package (algos.ALGOS, replay.REPLAYS, explore.EXPLORERS; a test checks they
-# agree).
+# The CLI's vocabulary of built-in kinds (tyro offers these choices); each is declared, with
+# what it does, in its own package (algos.ALGOS, replay.REPLAYS, explore.EXPLORERS; a test checks
+# they agree). --algo and --replay also take an import path, 'package.module:NAME', naming a
+# declaration in the user's own package (docs/extending.md; training/plugins.py loads it).
 Algo = Literal["ddpg", "td3", "sac", "random"]
 RANDOM = "random"  # the paper's Random row: evaluation of the uniform random policy, no learner
 SETTINGS_GROUPS = ("td3", "sac", "erm", "an2n", "per", "lap", "ere", "cer")  # RunConfig's nested ones
 LEARNERS: tuple[str, ...] = tuple(a for a in get_args(Algo) if a != RANDOM)
 ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
 ExploreKind = Literal["gaussian", "an2n"]
+
+
+def kind_name(kind: str) -> str:
+    """What folder names and reports call a kind: a built-in's name, an import path's NAME in
+    lower case (its declaration must carry that name, which plugins.py checks): the folder name
+    is then known from the config alone, without importing anything."""
+    return kind.rpartition(":")[2].lower() if is_import_path(kind) else kind
+
+
+ALGO = kind_check(get_args(Algo))
+REPLAY = kind_check(get_args(ReplayKind))
 
 VARIANT_NAME = re.compile(r"[a-z][a-z0-9_-]{0,39}")
 # Named (replay, explore) pairs: the variants of sweeps, folder names and report rows.
@@ -77,8 +92,9 @@ class RunConfig:
     --erm is shorthand for the paper's method: --replay erm --explore an2n.
     """
 
-    algo: Algo = "td3"
-    """Learning algorithm; 'random' evaluates the uniform random policy (the paper's Random row)."""
+    algo: Algo | str = checked("td3", ALGO)
+    """Learning algorithm; 'random' evaluates the uniform random policy (the paper's Random row);
+    an import path 'package.module:NAME' names an algorithm of your own (docs/extending.md)."""
     env: str = checked("HalfCheetah-v5", ENV_ID)
     """Gymnasium env id, 'module:EnvId' (module registers it) or 'module:Class'."""
     total_steps: int = checked(1_000_000, POSITIVE)
@@ -90,10 +106,11 @@ class RunConfig:
     overwrite: bool = False
     """Replace a run already in --out."""
 
-    replay: ReplayKind = "uniform"
+    replay: ReplayKind | str = checked("uniform", REPLAY)
     """Replay scheme: uniform, linear (recency-weighted), per (prioritized), erm (key/non-key
     buffers), lap / pal (loss-adjusted prioritization / its uniform twin), ere (recent
-    experience), cer (newest transition in every batch). docs/replay.md."""
+    experience), cer (newest transition in every batch). docs/replay.md. 'package.module:NAME':
+    a replay or sampler of your own (docs/extending.md)."""
     explore: ExploreKind = "gaussian"
     """Exploration: gaussian (baseline noise / SAC sample) or an2n."""
     variant_name: str | None = checked(None, CUSTOM_NAME)
@@ -172,13 +189,13 @@ class RunConfig:
         for name, pair in VARIANTS.items():
             if pair == (self.replay, self.explore):
                 return name
-        return f"{self.replay}+{self.explore}"
+        return f"{kind_name(self.replay)}+{self.explore}"
 
     @property
     def name(self) -> str:
         """<algo>-<variant>-<env>-s<seed> (just random-<env>-s<seed> for the random policy)."""
         env = self.env.replace(":", "_").replace("/", "_")
-        head = RANDOM if self.algo == RANDOM else f"{self.algo}-{self.variant}"
+        head = RANDOM if self.algo == RANDOM else f"{kind_name(self.algo)}-{self.variant}"
         return f"{head}-{env}-s{self.seed}"
 
     def run_dir(self) -> Path:
@@ -193,14 +210,37 @@ def to_dict(cfg: RunConfig) -> dict[str, Any]:
     return d
 
 
-def from_dict(d: dict[str, Any]) -> RunConfig:
-    """Inverse of `to_dict` (config.json -> RunConfig); unknown keys are an error."""
+@functools.cache
+def with_groups(groups: tuple[tuple[str, type], ...]) -> type[RunConfig]:
+    """RunConfig with the settings groups of kinds from the user's own package, (name, its
+    dataclass) each: `--NAME.*` on the CLI, `NAME` in config.json and in a grid's tables. A
+    class made once per set of groups, so equal configs are of one class."""
+    if not groups:
+        return RunConfig
+    own = {f.name for f in dataclasses.fields(RunConfig)}
+    if clash := [n for n, _ in groups if n in own]:
+        raise ValueError(f"a plugin's settings group may not be named {', '.join(clash)}: "
+                         "RunConfig has a field of that name")
+    return dataclasses.make_dataclass(
+        "RunConfig", [(n, t, field(default_factory=t)) for n, t in groups], bases=(RunConfig,),
+        frozen=True, namespace={"__doc__": RunConfig.__doc__, "__module__": __name__})
+
+
+def plugin_groups(cfg: RunConfig) -> dict[str, Any]:
+    """The settings groups a config holds beyond RunConfig's own (with_groups'), by name."""
+    own = {f.name for f in dataclasses.fields(RunConfig)}
+    return {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name not in own}
+
+
+def from_dict(d: dict[str, Any], cls: type[RunConfig] = RunConfig) -> RunConfig:
+    """Inverse of `to_dict` (config.json -> RunConfig, or `cls`, a `with_groups` class);
+    unknown keys are an error."""
     d = dict(d)
-    hints = get_type_hints(RunConfig)  # read off the fields, so a new group needs no entry here
+    hints = get_type_hints(cls)  # read off the fields, so a new group needs no entry here
     kw: dict[str, Any] = {k: t(**d.pop(k, {})) for k, t in hints.items() if is_dataclass(t)}
     if d.get("out") is not None:
         d["out"] = Path(d["out"])
     for k in d:
         if get_origin(hints.get(k)) is tuple:
             d[k] = tuple(d[k])
-    return RunConfig(**d, **kw)
+    return cls(**d, **kw)

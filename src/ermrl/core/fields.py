@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -50,3 +51,18 @@ ENV_ID = Check(lambda v: 0 < len(v) <= 200 and v.isprintable(),
                "must be 1-200 printable characters (a gymnasium id or module:Class)")
 N_STEP = Check(lambda v: 1 <= v <= 100_000, "must be in [1, 100000]")
 EPISODE_STEPS = Check(lambda v: 1 <= v <= 10_000_000, "must be in [1, 10000000]")
+
+
+IMPORT_PATH = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)*:[A-Za-z_]\w*")
+
+
+def is_import_path(kind: str) -> bool:
+    """'package.module:NAME': a kind declared in the user's own package (docs/extending.md)."""
+    return isinstance(kind, str) and IMPORT_PATH.fullmatch(kind) is not None
+
+
+def kind_check(builtin: tuple[str, ...]) -> Check:
+    """A kind's field: a built-in name, or an import path that training/plugins.py loads."""
+    return Check(lambda v: v in builtin or is_import_path(v),
+                 f"must be one of {', '.join(builtin)} or an import path "
+                 "'package.module:NAME' (docs/extending.md)")

@@ -44,14 +44,14 @@ PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every
                 "keep_checkpoint", "cpu")
 
 
-def comparable(config: dict[str, Any],
-               groups_read: Callable[[RunConfig], frozenset[str]]) -> dict[str, Any]:
+def comparable(config: dict[str, Any], groups_read: Callable[[RunConfig], frozenset[str]],
+               parse: Callable[[dict[str, Any]], RunConfig] = from_dict) -> dict[str, Any]:
     """The fields that decide a run's numbers. A config written before a settings group existed
     gets that group's defaults, which is what it ran with; the groups the run does not read
     (`groups_read`, training.kinds': SAC's for a TD3 run, AN2N's for plain replay) are left
-    out."""
+    out. `parse` reads a config dict (one with a plugin's settings group needs its class)."""
     with contextlib.suppress(TypeError, ValueError):  # else compared as written
-        cfg = from_dict(config)
+        cfg = parse(config)
         read = groups_read(cfg)
         config = {k: v for k, v in to_dict(cfg).items() if k not in SETTINGS_GROUPS or k in read}
     return {k: v for k, v in config.items() if k not in PRESENTATION}

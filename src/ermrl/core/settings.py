@@ -15,6 +15,7 @@ from ermrl.core.fields import (
     above,
     at_least,
     checked,
+    kind_check,
     within,
 )
 
@@ -53,9 +54,11 @@ class ERMConfig:
 
     two_buffers: bool = True
     """Keep key and non-key transitions apart; off gives one buffer (ablation)."""
-    within_buffer: Literal["linear", "uniform", "per", "lap"] = "linear"
+    within_buffer: Literal["linear", "uniform", "per", "lap"] | str = checked(
+        "linear", kind_check(("linear", "uniform", "per", "lap")))
     """How each buffer samples: by recency rank (linear, uniform), or by priority (per, lap:
-    a sum tree per buffer, with the per/lap settings)."""
+    a sum tree per buffer, with the per/lap settings); 'package.module:NAME': a sampler of your
+    own (docs/extending.md)."""
     key_capacity: int = checked(1_000_000, POSITIVE)
     """Capacity of the key buffer."""
     non_capacity: int = checked(1_000_000, POSITIVE)

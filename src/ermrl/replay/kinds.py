@@ -66,7 +66,7 @@ def _erm_storages(s: ReplaySettings) -> tuple[list[int], str]:
             e.within_buffer)
 
 
-def _single(name: str) -> ReplaySpec:
+def single_buffer(name: str) -> ReplaySpec:
     """One buffer over the sampler of the same name."""
     return ReplaySpec(
         name, lambda o, a, s: SingleReplay(Storage(s.buffer_size, o, a),
@@ -99,9 +99,9 @@ def _cer_needs_two_rows(cfg: RunConfig) -> tuple[str, str] | None:
 
 
 REPLAYS: dict[str, ReplaySpec] = {spec.name: spec for spec in (
-    _single("uniform"), _single("linear"), _single("per"), _single("lap"),
+    single_buffer("uniform"), single_buffer("linear"), single_buffer("per"), single_buffer("lap"),
     # PAL samples uniformly; its correction is the critic loss
-    ReplaySpec("pal", _single("uniform").make, lambda s: ([s.buffer_size], "uniform"),
+    ReplaySpec("pal", single_buffer("uniform").make, lambda s: ([s.buffer_size], "uniform"),
                groups=lambda s: frozenset({"lap"}), loss=lambda s: "pal"),
     # ERE's window is a sampler of its own, over one buffer, with uniform's loss and no tree
     ReplaySpec("ere", _ere, lambda s: ([s.buffer_size], "uniform"),

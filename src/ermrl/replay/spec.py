@@ -5,11 +5,20 @@ its combination with the rest of a run. Nothing else names a replay kind."""
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, NamedTuple
 
-from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig, RunConfig
+from ermrl.core.config import (
+    CERConfig,
+    EREConfig,
+    ERMConfig,
+    LAPConfig,
+    PERConfig,
+    RunConfig,
+    plugin_groups,
+)
 
 if TYPE_CHECKING:
     from ermrl.core.types import Replay
@@ -32,11 +41,14 @@ class ReplaySettings(NamedTuple):
     """Steps summed per stored transition (1: one-step transitions, no wrapper)."""
     gamma: float = 0.99
     """The discount the n-step sums and their gamma^n' use (the learner's)."""
+    groups: Mapping[str, Any] = MappingProxyType({})
+    """The settings groups of kinds from the user's own package, by name (a sampler of your own
+    reads its `SamplerSpec.settings` here; core.config.with_groups)."""
 
     @classmethod
     def of(cls, cfg: RunConfig) -> ReplaySettings:
         return cls(cfg.buffer_size, cfg.warmup_steps / cfg.total_steps, cfg.erm, cfg.per, cfg.lap,
-                   cfg.ere, cfg.cer, cfg.n_step, cfg.gamma)
+                   cfg.ere, cfg.cer, cfg.n_step, cfg.gamma, MappingProxyType(plugin_groups(cfg)))
 
 
 def _none(_: object) -> frozenset[str]:
@@ -59,6 +71,9 @@ class SamplerSpec:
     """Segment trees it keeps over the buffer's capacity (the memory check counts them)."""
     prioritized: bool = False
     """Whether it needs the learner's |TD errors| back (update_priorities)."""
+    settings: type | None = None
+    """The dataclass of a settings group of its own, named as the sampler (`--NAME.*`, and
+    NAME in `groups`): a plugin's (docs/extending.md); the built-ins' groups are RunConfig's."""
 
 
 @dataclass(frozen=True)
@@ -76,3 +91,6 @@ class ReplaySpec:
     """Its own critic loss ('pal'), or None for its sampler's."""
     check: Callable[[RunConfig], tuple[str, str] | None] = lambda cfg: None
     """(field, what it needs) where the rest of the run does not go with it."""
+    settings: type | None = None
+    """As SamplerSpec.settings: a plugin's own group, named as the replay (NAME in what
+    `groups` returns)."""

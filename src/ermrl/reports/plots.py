@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from ermrl.core import results
-from ermrl.core.config import LEARNERS
+from ermrl.core.config import LEARNERS, RANDOM
 from ermrl.core.folder import Folder
 from ermrl.reports.render import stem
 from ermrl.reports.report import read_train, task
@@ -107,7 +107,8 @@ def curves(runs: pd.DataFrame, evals: pd.DataFrame, out: Folder,
     Finished runs only."""
     done = runs[runs.status == "done"]
     envs, figs = sorted(done.env.unique()), []
-    for algo in [a for a in LEARNERS if a in set(done.algo)]:
+    present = set(done.algo) - {RANDOM}  # the built-ins in their order, then any of yours
+    for algo in [a for a in LEARNERS if a in present] + sorted(present - set(LEARNERS)):
         colours = palette(list(done[done.algo == algo].variant))
         fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
         marked = False

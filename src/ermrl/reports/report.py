@@ -17,7 +17,7 @@ import pandas as pd
 import tyro
 
 from ermrl.core import reading, results
-from ermrl.core.config import LEARNERS, RANDOM, VARIANTS
+from ermrl.core.config import LEARNERS, RANDOM, VARIANTS, kind_name
 from ermrl.core.damage import damage, manifest_damage
 from ermrl.core.errors import RunDirError
 from ermrl.core.provenance import code_id, cpu_features
@@ -86,6 +86,7 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     for d in find_runs(root):
         if (why := damage(d)) is not None:  # what it was, where the sweep's manifest says
             m = manifest.get(d.name, dict(algo="?", variant="?", env="?", seed=-1, total_steps=0))
+            m = {**m, "algo": kind_name(m["algo"])}
             runs.append(dict(name=d.name, **m, status=DAMAGED, last_step=0, path=str(d),
                              reason=why, listed=d.name in manifest))
             continue
@@ -97,7 +98,8 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
         last = int(ev["step"].iloc[-1]) if len(ev) else 0
         status = DONE if results.is_done(d) else UNFINISHED
         made = [info, *({"provenance": r} for r in info.get("resumes", []))]  # start, resumes
-        runs.append(dict(name=name, algo=c["algo"], variant=variant, env=c["env"],
+        # an algorithm from someone's package is named as its folders are (never imported)
+        runs.append(dict(name=name, algo=kind_name(c["algo"]), variant=variant, env=c["env"],
                          seed=c.get("seed", 0), total_steps=c.get("total_steps", 0), status=status,
                          last_step=last, path=str(d), reason="", listed=name in manifest,
                          code=",".join(dict.fromkeys(code_id(m) or UNKNOWN for m in made)),
@@ -109,8 +111,8 @@ def load_runs(root: Path) -> tuple[pd.DataFrame, pd.DataFrame]:
     seen = {r["name"] for r in runs}
     for name, m in manifest.items():
         if name not in seen:
-            runs.append(dict(name=name, **m, status=MISSING, last_step=0, path="", reason="",
-                             listed=True))
+            runs.append(dict(name=name, **{**m, "algo": kind_name(m["algo"])}, status=MISSING,
+                             last_step=0, path="", reason="", listed=True))
     if not runs:
         raise RunDirError(f"no ermrl runs under '{root}' (no */{results.CONFIG}); run "
                           "'ermrl sweep' or 'ermrl train' first")

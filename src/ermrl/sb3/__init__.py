@@ -26,9 +26,10 @@ from ermrl.sb3.buffers import (
     LAPReplayBuffer,
     LinearReplayBuffer,
     PrioritizedReplayBuffer,
+    SamplerReplayBuffer,
 )
 from ermrl.sb3.prioritized import PERDDPG, PERSAC, PERTD3
 
 __all__ = ["BUFFERS", "ERMDDPG", "ERMSAC", "ERMTD3", "PERDDPG", "PERSAC", "PERTD3",
            "CERReplayBuffer", "EREReplayBuffer", "ERMReplayBuffer", "ErmrlReplayBuffer",
-           "LAPReplayBuffer", "LinearReplayBuffer", "PrioritizedReplayBuffer"]
+           "LAPReplayBuffer", "LinearReplayBuffer", "PrioritizedReplayBuffer", "SamplerReplayBuffer"]

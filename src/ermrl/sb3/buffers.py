@@ -6,12 +6,16 @@ samplers and mixing the ermrl loop uses, so there is one implementation of every
 from __future__ import annotations
 
 import warnings
+from types import MappingProxyType
 from typing import Any, ClassVar
 
 import numpy as np
 
 from ermrl.core.config import CERConfig, EREConfig, ERMConfig, LAPConfig, PERConfig
+from ermrl.core.errors import ConfigError
+from ermrl.core.fields import is_import_path
 from ermrl.replay import (
+    SAMPLERS,
     CombinedReplay,
     ReplaySettings,
     SingleReplay,
@@ -23,9 +27,11 @@ from ermrl.replay import (
     sampler_spec,
 )
 from ermrl.sb3.adapter import PRIORITIZED_ALGOS, ErmrlReplayBuffer
+from ermrl.sb3.options import OptionError, buffer_settings
 
 __all__ = ["BUFFERS", "PRIORITIZED_ALGOS", "CERReplayBuffer", "EREReplayBuffer", "ERMReplayBuffer",
-           "ErmrlReplayBuffer", "LAPReplayBuffer", "LinearReplayBuffer", "PrioritizedReplayBuffer"]
+           "ErmrlReplayBuffer", "LAPReplayBuffer", "LinearReplayBuffer", "PrioritizedReplayBuffer",
+           "SamplerReplayBuffer"]
 
 
 class LinearReplayBuffer(ErmrlReplayBuffer):
@@ -145,6 +151,44 @@ class CERReplayBuffer(ErmrlReplayBuffer):
         return CombinedReplay(SingleReplay(Storage(capacity, obs_dim, act_dim),
                                            sampler(c.base, capacity, ReplaySettings(cer=c))),
                               extra=c.total == "bs+1")
+
+
+class SamplerReplayBuffer(ErmrlReplayBuffer):
+    """One buffer over any sampler by name: a built-in one that needs no priorities ('uniform',
+    'linear'), or one of your package's, `sampler='fewest:FEWEST'`, its settings group a keyword
+    of its own (`fewest=dict(choices=3)`; docs/extending.md)."""
+
+    kind = "uniform"
+
+    @classmethod
+    def checked_options(cls, options: dict[str, Any], batch_size: int | None = None,
+                        ) -> dict[str, Any]:
+        from ermrl.training import plugins  # a sampler from the user's package, named by them
+
+        options = dict(options)
+        name = options.pop("sampler", "uniform")
+        if not isinstance(name, str) or not (name in SAMPLERS or is_import_path(name)):
+            raise OptionError(f"{cls.__name__}: sampler={name!r} is no sampler; give one of "
+                              f"{', '.join(n for n in SAMPLERS if not is_import_path(n))} or an import "
+                              "path 'package.module:NAME'")
+        try:
+            config = plugins.load({"replay": name}, where=f"{cls.__name__}")
+        except ConfigError as e:
+            raise OptionError(f"{cls.__name__}: {e}") from None
+        spec = sampler_spec(name)
+        if spec.prioritized:
+            raise OptionError(f"{cls.__name__}: sampler={name!r} needs priorities back from the "
+                              "algorithm: use PrioritizedReplayBuffer or LAPReplayBuffer with "
+                              "PERTD3, PERSAC or PERDDPG")
+        group = (spec.name, spec.settings) if spec.settings is not None else None
+        groups = buffer_settings(cls.__name__, name, group, {}, options, batch_size, config)
+        return {"name": name, "groups": groups}
+
+    def _make(self, capacity: int, obs_dim: int, act_dim: int, name: str,
+              groups: dict[str, Any]) -> Any:
+        self.sampler_name = name
+        return SingleReplay(Storage(capacity, obs_dim, act_dim),
+                            sampler(name, capacity, ReplaySettings(groups=MappingProxyType(groups))))
 
 
 # each class names the --replay kind it serves (`kind`), checked against replay.REPLAYS by a test

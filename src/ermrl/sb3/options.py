@@ -78,22 +78,24 @@ def _sb3_words(owner: str, message: str) -> str:
     return f"{owner}: " + re.sub(r"--([a-z][\w.-]*)", name, message)
 
 
-def check_like_cli(owner: str, **options: Any) -> None:
+def check_like_cli(owner: str, config: type[RunConfig] = RunConfig, **options: Any) -> None:
     """Refuse `options` (RunConfig's field names, unset ones left at its defaults) with the
-    checks `ermrl train` applies to its flags, in one line naming the option and its value."""
+    checks `ermrl train` applies to its flags, in one line naming the option and its value.
+    `config`: the class of a config with a plugin's settings group (plugins.load)."""
     fields = {RUN_FIELD.get(k, k): v for k, v in options.items() if v is not None}
     # A buffer takes key flags from anyone here (AN2N's algorithms, or an env wrapper; an
     # unflagged ERM buffer warns), so the CLI's "erm needs --explore an2n" must not fire.
     fields.setdefault("explore", "an2n")
     try:
-        kinds.validate(RunConfig(**fields))
+        kinds.validate(config(**fields))
     except ConfigError as e:
         raise OptionError(_sb3_words(owner, str(e))) from None
 
 
 def buffer_settings(owner: str, kind: str, group: tuple[str, type] | None,
                     defaults: dict[str, Any], options: dict[str, Any],
-                    batch_size: int | None) -> dict[str, Any]:
+                    batch_size: int | None, config_class: type[RunConfig] = RunConfig,
+                    ) -> dict[str, Any]:
     """A buffer's own options (`replay_buffer_kwargs` less SB3's): unknown names, then the
     checks of RunConfig with replay=`kind`; returns its settings group, built. `batch_size` is
     the algorithm's (None where unknown), for the checks that involve it (CER's)."""
@@ -112,7 +114,7 @@ def buffer_settings(owner: str, kind: str, group: tuple[str, type] | None,
         settings[option] = config_of(owner, option, config, value)
     # 'learn': T is learn()'s, told by ermrl.sb3.schedule.LearnSchedule, so nothing to check yet
     total = None if given.get("total_timesteps") == "learn" else given.get("total_timesteps")
-    check_like_cli(owner, replay=kind, batch_size=batch_size, total_timesteps=total,
+    check_like_cli(owner, config_class, replay=kind, batch_size=batch_size, total_timesteps=total,
                    seed=given.get("seed"), n_steps=given.get("n_steps"),
                    gamma=given.get("gamma"), **settings)
     return settings

@@ -19,9 +19,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from ermrl.core.config import LEARNERS, RANDOM, VARIANT_NAME, VARIANTS, RunConfig, from_dict, to_dict
+from ermrl.core.config import LEARNERS, RANDOM, VARIANT_NAME, VARIANTS, RunConfig, to_dict
 from ermrl.core.errors import ConfigError
-from ermrl.core.fields import SEED
+from ermrl.core.fields import SEED, is_import_path
 from ermrl.studies import analysis as analysis_
 from ermrl.studies.analysis import Analysis
 
@@ -89,9 +89,10 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
     if bad := [v for v in grid.variants if v not in VARIANTS and v not in custom]:
         raise ConfigError(f"{where}: unknown variant(s) {', '.join(map(str, bad))}; choose from "
                           f"{', '.join(VARIANTS)} or define one as a [variants.NAME] table")
-    if bad := [a for a in grid.algos if a not in LEARNERS]:
+    if bad := [a for a in grid.algos if a not in LEARNERS and not is_import_path(a)]:
         raise ConfigError(f"{where}: unknown algorithm(s) {', '.join(bad)}; choose from "
-                          f"{', '.join(LEARNERS)} (and random = true for the random row)")
+                          f"{', '.join(LEARNERS)} or give an import path 'package.module:NAME' "
+                          "(and random = true for the random row)")
     if not all(isinstance(s, int) and not isinstance(s, bool) and SEED.ok(s) for s in grid.seeds):
         raise ConfigError(f"{where}: seeds must be integers in [0, 2**63 - 1], got "
                           f"{list(grid.seeds)}")
@@ -161,7 +162,13 @@ def expand(grid: Grid, out: Path, max_runs: int = MAX_RUNS) -> list[RunConfig]:
                           "use algos, envs, seeds and variants")
     if "cpu" in grid.overrides:
         raise ConfigError(f"the grid's overrides (or --set) {NO_CPU}")
-    base = _merge(to_dict(RunConfig()), grid.overrides, "the grid's [overrides]")
+    from ermrl.training import plugins  # the kinds the grid names from the user's package
+
+    named = [{"algo": a} for a in grid.algos] + [
+        {"replay": t.get("replay"), "erm": t.get("erm")} for t in grid.custom.values()] + [
+        {"erm": grid.overrides.get("erm")}]
+    base = _merge(to_dict(plugins.load_all(named, "the grid")()), grid.overrides,
+                  "the grid's [overrides]")
     per_variant = {RANDOM: (base, "the grid's [overrides]")}
     for v in grid.variants:
         if v in grid.custom and v not in VARIANTS:
@@ -186,7 +193,8 @@ def expand(grid: Grid, out: Path, max_runs: int = MAX_RUNS) -> list[RunConfig]:
     for v, cell in cells:
         settings, at = per_variant[v]
         try:
-            cfg = from_dict({**settings, **cell, "progress": False})
+            cfg = plugins.config_from_dict(plugins.own_fields(
+                {**settings, **cell, "progress": False}))
             cfg = dataclasses.replace(cfg, out=out / cfg.name)
             validate(cfg)
         except (TypeError, ValueError, ConfigError) as e:

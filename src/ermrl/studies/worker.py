@@ -22,22 +22,23 @@ def main(argv: list[str]) -> int:
 
     drop_implicit_cwd()  # before anything imports a grid's env
     from ermrl.core import results
-    from ermrl.core.config import from_dict
-    from ermrl.training import checkpoint
+    from ermrl.training import checkpoint, plugins
     from ermrl.training.loop import resume, run
 
     if hasattr(os, "sched_getaffinity"):  # the pool's placement, for its log and its tests
         print(f"worker pid {os.getpid()} on cores {sorted(os.sched_getaffinity(0))}", flush=True)
     try:
-        cfg = from_dict(json.loads(Path(argv[0]).read_text()))
+        config = json.loads(Path(argv[0]).read_text())  # the sweep's, from the user's grid
+        cfg = plugins.config_from_dict(config)
         d = cfg.run_dir()
         if results.is_done(d):
             return 0
         if (d / checkpoint.FILENAME).is_file():
-            # an earlier attempt got this far: continue exactly from there. The env is the
-            # sweep's own (its grid, named by the user; plan() checked the folder holds it).
+            # an earlier attempt got this far: continue exactly from there. The env and the
+            # kinds are the sweep's own (its grid, named by the user; plan() checked the folder
+            # holds them).
             module = cfg.env.partition(":")[0] if ":" in cfg.env else None
-            resume(d, allow_import=(module,) if module else ())
+            resume(d, allow_import=(*((module,) if module else ()), *plugins.modules(config)))
         else:  # new, or an earlier attempt died before its first checkpoint
             run(dataclasses.replace(cfg, overwrite=(d / results.CONFIG).is_file()))
     except ErmrlError as e:

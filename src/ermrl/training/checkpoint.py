@@ -27,9 +27,9 @@ import jax
 import numpy as np
 
 from ermrl.core import results
-from ermrl.core.config import RunConfig, from_dict, to_dict
+from ermrl.core.config import RunConfig, to_dict
 from ermrl.core.folder import Folder
-from ermrl.training import ckformat, kinds
+from ermrl.training import ckformat, kinds, plugins
 from ermrl.training.ckformat import FORMAT as FORMAT  # the format is ckformat's; callers name
 from ermrl.training.ckformat import CheckpointError as CheckpointError  # them checkpoint.X
 from ermrl.training.ckformat import make_rng as make_rng
@@ -212,13 +212,20 @@ def what_next(run_dir: Path, fix: str) -> str:
     return f"no checkpoint was written yet: {fix} and train again with --overwrite"
 
 
-def config_of(run_dir: Path) -> RunConfig:
-    """The config a run folder was started with (for `ermrl resume`)."""
+def config_of(run_dir: Path, allow_import: tuple[str, ...] = ()) -> RunConfig:
+    """The config a run folder was started with (for `ermrl resume`); an algorithm or replay it
+    names from someone's package is imported only if `allow_import` names its module."""
     info = results.read_config(run_dir)
     if results.is_done(run_dir):
         raise CheckpointError(f"'{run_dir}' is finished (DONE); nothing to resume")
+    if not isinstance(info.get("config"), dict):
+        raise CheckpointError(f"'{run_dir}/{results.CONFIG}' holds no config; the run cannot "
+                              "be resumed")
+    where = f"'{Path(run_dir) / results.CONFIG}'"
+    plugins.check_consent(info["config"], allow_import, where)  # before any import is made
     try:
-        cfg = from_dict(info["config"])
+        cfg = plugins.config_from_dict(info["config"], allow_import,
+                                       f"'{Path(run_dir) / results.CONFIG}'")
     except (TypeError, ValueError, KeyError) as e:
         raise CheckpointError(f"'{run_dir}/{results.CONFIG}' does not hold a valid config "
                               f"({e}); the run cannot be resumed") from None

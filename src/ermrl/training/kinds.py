@@ -3,7 +3,8 @@
 is only what follows from the three together: the settings groups a run reads, the critic loss
 its replay asks of its algorithm (the TD loss), the checks of the combination, and the built parts.
 
-An unknown name is one line naming the known ones, never a fallback."""
+An unknown name is one line naming the known ones, never a fallback. A kind from the user's own
+package ('package.module:NAME') is looked up here once plugins.py has loaded it."""
 
 from __future__ import annotations
 
@@ -12,10 +13,11 @@ from typing import Any
 from ermrl.algos import ALGOS, Agent, AlgoSpec, LearnerSettings
 from ermrl.core import results
 from ermrl.core.checks import validate as validate_fields
-from ermrl.core.config import RANDOM, RunConfig
+from ermrl.core.config import RANDOM, RunConfig, from_dict
 from ermrl.core.errors import ConfigError, ErmrlError
 from ermrl.explore import explorer_spec
 from ermrl.replay import ReplaySettings, kinds, replay_spec
+from ermrl.training import plugins
 
 
 def algo(name: str) -> AlgoSpec:
@@ -39,13 +41,18 @@ def groups_read(cfg: RunConfig) -> frozenset[str]:
 
 def comparable(config: dict[str, Any]) -> dict[str, Any]:
     """results.comparable with the groups this run reads; a config whose kinds are not known
-    here is compared as written."""
+    here (nor loaded from the user's package: nothing is imported) is compared as written."""
     def read(cfg: RunConfig) -> frozenset[str]:
         try:
             return groups_read(cfg)
         except ErmrlError:
             raise ValueError from None
-    return results.comparable(config, read)
+
+    def parse(d: dict[str, Any]) -> RunConfig:
+        if (cls := plugins.known(d)) is None:
+            raise ValueError("a kind that is not loaded")
+        return from_dict(d, cls)
+    return results.comparable(config, read, parse)
 
 
 def td_loss(cfg: RunConfig) -> str:
@@ -61,6 +68,7 @@ def validate(cfg: RunConfig) -> None:
         return
     algo(cfg.algo)
     explorer_spec(cfg.explore)
+    groups_read(cfg)  # the replay's sampler too (--erm.within-buffer)
     if (bad := replay_spec(cfg.replay).check(cfg)) is not None:
         raise ConfigError(f"--{bad[0].replace('_', '-')} {bad[1]}")
 

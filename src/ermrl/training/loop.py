@@ -25,9 +25,9 @@ from ermrl.core.folder import Folder
 from ermrl.core.progress import Progress
 from ermrl.core.threads import held_core
 from ermrl.core.types import Explorer, Replay
-from ermrl.training import checkpoint, kinds, memory, tracking
+from ermrl.training import checkpoint, kinds, memory, plugins, tracking
 from ermrl.training.engine import Engine
-from ermrl.training.envs import action_bounds, check_import, env_dims, make_env
+from ermrl.training.envs import action_bounds, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
 from ermrl.training.logwindow import LogWindow
 from ermrl.training.policy import FILENAME, save_policy
@@ -187,7 +187,10 @@ class Run:
 
 def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
     """Train one run end to end (or continue it from its checkpoint); returns the run folder.
-    `parts`: Run's `replay=` / `explorer=`, in place of the ones cfg names."""
+    `parts`: Run's `replay=` / `explorer=`, in place of the ones cfg names. Kinds it names from
+    the user's package are imported (plugins.py), and their settings groups added at their
+    defaults where cfg lacks them."""
+    cfg = plugins.complete(cfg)
     kinds.validate(cfg)  # before held_core, which would take a bad --cpu as a failed write
     if cfg.algo == RANDOM:  # the paper's Random row: evaluation only, no learner
         from ermrl.training.random_policy import run_random
@@ -203,11 +206,12 @@ def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
 def resume(run_dir: Path, cpu: int | str | None = None,
            allow_import: tuple[str, ...] = ()) -> Path:
     """Continue a stopped or killed run from its last checkpoint (`ermrl resume`), optionally
-    held to another core than it had. A 'module:Class' env in the folder's config.json is
-    imported only if `allow_import` names its module: the folder may be anyone's."""
+    held to another core than it had. A 'module:Class' env, algorithm or replay in the folder's
+    config.json is imported only if `allow_import` names its module: the folder may be
+    anyone's."""
     results.check_writable(Path(run_dir))  # before the folder's files are believed
-    cfg = checkpoint.config_of(Path(run_dir))  # the folder's own fields first, then the import
-    check_import(cfg.env, allow_import, f"'{Path(run_dir) / results.CONFIG}'")
+    # the folder's own fields first, then the imports
+    cfg = checkpoint.config_of(Path(run_dir), allow_import)
     return run(dataclasses.replace(cfg, cpu=cpu) if cpu is not None else cfg, resume=True)
 
 
