@@ -38,9 +38,11 @@ demo: $(DEMO_STAMP)
 test: $(TEST_STAMP)
 	$(BIN)/python -m pytest -n 2 --dist worksteal -q --durations=10
 
-# ruff, and no Python file over 400 lines (a module that long is doing two things).
+# ruff, mypy over src/ (pyproject.toml's [tool.mypy]), and no Python file over 400 lines (a
+# module that long is doing two things).
 lint: $(TEST_STAMP)
 	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/mypy
 	@long=$$(find src tests benchmarks examples -name '*.py' -exec awk 'END { if (NR > 400) \
 	  print FILENAME ": " NR " lines (the ceiling is 400)" }' {} \;); \
 	if [ -n "$$long" ]; then echo "$$long"; exit 1; fi

@@ -98,11 +98,11 @@ def test_per_weights_are_ermrls_for_the_same_priorities():
         buf.progress = progress
         buf.sample(32)
         want = own.sample(32, rng, progress)
-        np.testing.assert_array_equal(buf.last_index, want.index)
+        np.testing.assert_array_equal(buf.last_index, want.slots)
         np.testing.assert_allclose(buf.last_weights.numpy()[:, 0], want.batch.weight, rtol=1e-6)
         td = np.abs(td_rng.normal(size=32))
         buf.update_priorities(td)
-        own.update_priorities(want.index, td)
+        own.update_priorities(want.slots, td)
     # and the weights are PER's: (p_i / p_min)^-beta over the whole buffer, p = (|d| + eps)^alpha
     leaves = own.sampler.sum.leaves(np.arange(200))
     beta = annealed_beta(0.4, 1.0, 0.1)(1.0)

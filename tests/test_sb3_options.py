@@ -43,7 +43,8 @@ HUGE = 10**12
     (EREReplayBuffer, dict(total_timesteps=-5),
      "EREReplayBuffer: total_timesteps must be a positive integer, got -5"),
     (ERMReplayBuffer, dict(total_timesteps=9, erm=dict(within_buffer="bogus")),
-     "ERMReplayBuffer: erm.within_buffer must be one of linear, uniform, per, lap, got 'bogus'"),
+     "ERMReplayBuffer: erm.within_buffer must be one of linear, uniform, per, lap or an import "
+     "path 'package.module:NAME' (docs/extending.md), got 'bogus'"),
     (ERMReplayBuffer, dict(total_timesteps="9"),
      "ERMReplayBuffer: total_timesteps must be int, got '9'"),
     (ERMReplayBuffer, dict(totl_timesteps=9),

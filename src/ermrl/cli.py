@@ -75,11 +75,11 @@ def _help_joins_wrapped_lines() -> None:
     if strings is None or getattr(strings, "dedents", False):
         return
 
-    def dedented(text: str) -> str:
-        first, br, rest = text.partition("\n")
+    def dedented(helptext: str) -> str:  # tyro's parameter name: it may be passed by name
+        first, br, rest = helptext.partition("\n")
         return strings(first + br + textwrap.dedent(rest))
 
-    dedented.dedents = True  # type: ignore[attr-defined]
+    dedented.dedents = True  # type: ignore[attr-defined]  # a mark on the function: patched once
     tyro._strings.remove_single_line_breaks = dedented
 
 

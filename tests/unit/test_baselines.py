@@ -157,7 +157,7 @@ def test_per_with_alpha_zero_is_uniform():
     add(r, 40)
     r.update_priorities(np.arange(40), np.random.default_rng(0).exponential(5.0, 40))
     rng = np.random.default_rng(5)
-    counts = np.bincount(np.concatenate([r.sample(100, rng, 0.5).index for _ in range(1000)]),
+    counts = np.bincount(np.concatenate([r.sample(100, rng, 0.5).slots for _ in range(1000)]),
                          minlength=40)
     assert chi2_p(counts, np.full(40, 1 / 40)) > 1e-3
 
@@ -168,7 +168,7 @@ def test_per_samples_in_proportion_to_priority_to_the_alpha():
     td = np.random.default_rng(6).exponential(2.0, 30)
     r.update_priorities(np.arange(30), td)
     rng = np.random.default_rng(7)
-    counts = np.bincount(np.concatenate([r.sample(100, rng, 0.5).index for _ in range(2000)]),
+    counts = np.bincount(np.concatenate([r.sample(100, rng, 0.5).slots for _ in range(2000)]),
                          minlength=30)
     p = (td + 1e-6) ** 0.6
     assert chi2_p(counts, p / p.sum()) > 1e-3
@@ -183,15 +183,15 @@ def test_per_weights_are_at_most_one_and_smallest_for_the_top_priority(norm):
     s = r.sample(2000, np.random.default_rng(8), 0.5)
     w = s.batch.weight
     assert w.dtype == np.float32 and np.all(w <= 1.0 + 1e-7) and np.all(w > 0)
-    assert w[s.index == 49].max() == pytest.approx(w.min())  # the top priority weighs least
+    assert w[s.slots == 49].max() == pytest.approx(w.min())  # the top priority weighs least
     beta = annealed_beta(0.4, 1.0, 0.1)(0.5)
     leaf = (td + 1e-6) ** 0.6
-    lo = leaf.min() if norm == "buffer" else leaf[s.index].min()
-    np.testing.assert_allclose(w, (leaf[s.index] / lo) ** -beta, rtol=1e-6)
+    lo = leaf.min() if norm == "buffer" else leaf[s.slots].min()
+    np.testing.assert_allclose(w, (leaf[s.slots] / lo) ** -beta, rtol=1e-6)
     # the exact definition: (N P(i))^-beta over its maximum
     big = (50 * leaf / leaf.sum()) ** -beta
     if norm == "buffer":
-        np.testing.assert_allclose(w, big[s.index] / big.max(), rtol=1e-6)
+        np.testing.assert_allclose(w, big[s.slots] / big.max(), rtol=1e-6)
 
 
 def test_beta_anneals_from_the_first_update_to_the_last_step():
@@ -327,7 +327,7 @@ def test_cer_puts_the_newest_transition_last_in_every_batch():
     counts = np.bincount(rest.astype(int), minlength=100)
     assert chi2_p(counts, np.full(100, 0.01)) > 1e-3  # the other bs - 1 rows: uniform
     assert len(CombinedReplay(SingleReplay(tagged(100, 100), uniform), extra=True)
-               .sample(32, rng, 0.5).index) == 33
+               .sample(32, rng, 0.5).slots) == 33
 
 
 def test_cer_over_per_gives_the_newest_weight_one_and_updates_its_priority():
@@ -335,8 +335,8 @@ def test_cer_over_per_gives_the_newest_weight_one_and_updates_its_priority():
     r = make_replay(cfg.replay, 1, 1, ReplaySettings.of(cfg))
     add(r, 20)
     s = r.sample(10, np.random.default_rng(17), 0.5)
-    assert s.batch.weight[-1] == 1.0 and s.index[-1] == 19 and r.prioritized
-    r.update_priorities(s.index, np.full(10, 4.0))
+    assert s.batch.weight[-1] == 1.0 and s.slots[-1] == 19 and r.prioritized
+    r.update_priorities(s.slots, np.full(10, 4.0))
     assert r.base.sampler.sum.leaves(np.array([19]))[0] == pytest.approx((4.0 + 1e-6) ** 0.6)
 
 
@@ -352,16 +352,16 @@ def test_replay_state_round_trip_continues_the_same_samples(replay):
     rng = np.random.default_rng(18)
     for _ in range(5):
         s = a.sample(16, rng, 0.3)
-        a.update_priorities(s.index, rng.exponential(size=16))
+        a.update_priorities(s.slots, rng.exponential(size=16))
     b = make_replay(cfg.replay, 1, 1, ReplaySettings.of(cfg))
     b.restore(a.state())
     r1, r2 = np.random.default_rng(19), np.random.default_rng(19)
     for _ in range(5):
         s1, s2 = a.sample(16, r1, 0.4), b.sample(16, r2, 0.4)
-        np.testing.assert_array_equal(s1.index, s2.index)
+        np.testing.assert_array_equal(s1.slots, s2.slots)
         if s1.batch.weight is not None:
             np.testing.assert_array_equal(s1.batch.weight, s2.batch.weight)
         td = r1.exponential(size=16)
         r2.exponential(size=16)
-        a.update_priorities(s1.index, td)
-        b.update_priorities(s2.index, td)
+        a.update_priorities(s1.slots, td)
+        b.update_priorities(s2.slots, td)

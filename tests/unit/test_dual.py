@@ -112,7 +112,7 @@ def test_each_buffer_samples_with_a_sampler_of_its_own():
     rng = np.random.default_rng(0)
     s = r.sample(100, rng, 0.5)
     assert s.batch.weight is not None and s.batch.weight.shape == (100,)
-    assert (s.index[s.from_key] < 10).all() and (s.index[~s.from_key] >= 10).all()
+    assert (s.slots[s.from_key] < 10).all() and (s.slots[~s.from_key] >= 10).all()
     r.update_priorities(np.array([3, 10 + 7]), np.array([50.0, 50.0]))  # key slot 3, non slot 7
     draws = [r.sample(100, rng, 0.5) for _ in range(200)]
     key = np.concatenate([d.batch.obs[d.from_key, 0] for d in draws])
@@ -125,5 +125,5 @@ def test_each_buffer_samples_with_a_sampler_of_its_own():
     restored.restore(r.state())
     a = r.sample(64, np.random.default_rng(1), 0.5)
     b = restored.sample(64, np.random.default_rng(1), 0.5)
-    np.testing.assert_array_equal(a.index, b.index)
+    np.testing.assert_array_equal(a.slots, b.slots)
     np.testing.assert_array_equal(a.batch.weight, b.batch.weight)

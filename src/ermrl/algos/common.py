@@ -9,6 +9,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 import optax
+from jax.typing import ArrayLike
 
 from ermrl.core.config import RunConfig, plugin_groups
 from ermrl.core.settings import LAPConfig, SACConfig, TD3Config
@@ -40,11 +41,11 @@ class Agent(NamedTuple):
     name: str
     stochastic: bool
     init: Callable[[jax.Array], Any]
-    act: Callable[[Any, jax.Array], jax.Array]
-    behaviour: Callable[[Any, jax.Array], tuple[jax.Array, jax.Array]]
+    act: Callable[[Any, ArrayLike], jax.Array]
+    behaviour: Callable[[Any, ArrayLike], tuple[jax.Array, jax.Array]]
     update: Callable[[Any, Any], tuple[Any, Metrics, jax.Array]]
     train_step: Callable[[Any, Any, Any], tuple[Any, Metrics, jax.Array, tuple[jax.Array, jax.Array]]]
-    q: Callable[[Any, jax.Array, jax.Array], jax.Array]
+    q: Callable[[Any, ArrayLike, ArrayLike], jax.Array]
     actor_params: Callable[[Any], Params]
     metric_names: tuple[str, ...]
     skipped_metrics: tuple[str, ...] = ()

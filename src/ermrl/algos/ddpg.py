@@ -29,7 +29,7 @@ from ermrl.algos.common import (
     td_abs,
     td_target,
 )
-from ermrl.algos.networks import Actor, Critic
+from ermrl.algos.networks import Actor, Critic, forward
 from ermrl.algos.spec import AlgoSpec
 
 
@@ -56,7 +56,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
 
     def update(s: DDPGState, b: Any) -> tuple[DDPGState, dict, jax.Array]:
         # y = r + gamma * not_done * Q'(s', mu'(s')), gamma^n' for n-step rows
-        q_next = critic.values(s.critic_target, b.next_obs, actor.apply(s.actor_target, b.next_obs))
+        q_next = critic.values(s.critic_target, b.next_obs, forward(actor, s.actor_target, b.next_obs))
         y = td_target(b.reward, b.terminated, q_next[0], cfg.gamma, b.discount)
 
         def critic_loss(p: Any) -> tuple[jax.Array, jax.Array]:
@@ -67,7 +67,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
 
         def actor_loss(p: Any) -> jax.Array:
-            return -critic.values(pc, b.obs, actor.apply(p, b.obs))[0].mean()
+            return -critic.values(pc, b.obs, forward(actor, p, b.obs))[0].mean()
 
         la, ga = jax.value_and_grad(actor_loss)(s.actor)
         pa, actor_opt = adam_step(opt, ga, s.actor_opt, s.actor)
@@ -76,10 +76,10 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}, td_abs(q, y)
 
     def act(pa: Any, obs: jax.Array) -> jax.Array:
-        return actor.apply(pa, obs)
+        return forward(actor, pa, obs)
 
     def behaviour(pa: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mu = actor.apply(pa, obs)
+        mu = forward(actor, pa, obs)
         return mu, jnp.zeros_like(mu)
 
     def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:

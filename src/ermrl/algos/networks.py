@@ -14,10 +14,10 @@ import jax
 import jax.numpy as jnp
 
 
-def _torch_uniform(fan_in: int):  # type: ignore[no-untyped-def]
+def _torch_uniform(fan_in: int):
     bound = 1.0 / jnp.sqrt(fan_in)
 
-    def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:  # type: ignore[no-untyped-def]
+    def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
         return jax.random.uniform(key, shape, dtype, -bound, bound)
 
     return init
@@ -86,10 +86,17 @@ class Critic(nn.Module):
         x^T dy as the actor's layers do (DDPG's update 7% faster, docs/performance.md). The same
         sums in another order: gradients agree to float32 rounding, not bit for bit."""
         if self.n != 1:
-            return self.apply(params, obs, action)
+            return forward(self, params, obs, action)
         one = jax.tree.map(lambda w: w[0], params["params"]["q"])
         x = jnp.concatenate([obs, action], -1)
-        return MLP(self.hidden, 1, parent=None).apply({"params": one}, x)[None, :, 0]
+        return forward(MLP(self.hidden, 1, parent=None), {"params": one}, x)[None, :, 0]
+
+
+def forward(module: nn.Module, params: Any, *inputs: jax.Array) -> Any:
+    """`module.apply(params, *inputs)`: what a network computes with no mutable collections
+    (flax's annotations say the value or a (value, state) pair, and a type checker cannot tell
+    which; the trace is apply's own)."""
+    return module.apply(params, *inputs)
 
 
 def squashed_log_prob(u: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:

@@ -31,7 +31,7 @@ from ermrl.algos.common import (
     td_abs,
     td_target,
 )
-from ermrl.algos.networks import Critic, GaussianActor, squashed_log_prob
+from ermrl.algos.networks import Critic, GaussianActor, forward, squashed_log_prob
 from ermrl.algos.spec import AlgoSpec
 
 
@@ -73,14 +73,15 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         k_actor, k_critic, key = jax.random.split(key, 3)
         obs, act = jnp.zeros((1, obs_dim)), jnp.zeros((1, act_dim))
         pa, pc = actor.init(k_actor, obs), critic.init(k_critic, obs, act)
-        log_alpha = jnp.log(jnp.float32(c.init_alpha if auto else max(c.alpha, 1e-30)))
+        log_alpha = jnp.log(jnp.float32(c.init_alpha if c.alpha is None else max(c.alpha, 1e-30)))
         return SACState(pa, pc, copy_tree(pc), log_alpha, opt.init(pa), opt.init(pc),
                         opt.init(log_alpha), key)
 
     def update(s: SACState, b: Any) -> tuple[SACState, dict, jax.Array]:
         key, k_next, k_pi = jax.random.split(s.key, 3)
         alpha = jnp.exp(s.log_alpha) if auto else jnp.float32(c.alpha)
-        a_next, logp_next = sample_action(*actor.apply(s.actor, b.next_obs), k_next)
+        mean_next, log_std_next = forward(actor, s.actor, b.next_obs)
+        a_next, logp_next = sample_action(mean_next, log_std_next, k_next)
         q_next = critic.values(s.critic_target, b.next_obs, a_next)
         y = soft_target(b.reward, b.terminated, q_next, logp_next, alpha, cfg.gamma, b.discount)
 
@@ -92,7 +93,8 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         pc, critic_opt = adam_step(opt, g, s.critic_opt, s.critic)
 
         def actor_loss(p: Any) -> tuple[jax.Array, jax.Array]:
-            a, logp = sample_action(*actor.apply(p, b.obs), k_pi)
+            mean, log_std = forward(actor, p, b.obs)
+            a, logp = sample_action(mean, log_std, k_pi)
             return jnp.mean(alpha * logp - critic.values(pc, b.obs, a).min(axis=0)), logp
 
         (la, logp), ga = jax.value_and_grad(actor_loss, has_aux=True)(s.actor)
@@ -113,10 +115,10 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         return new, metrics, td_abs(q, y)
 
     def act(pa: Any, obs: jax.Array) -> jax.Array:
-        return jnp.tanh(actor.apply(pa, obs)[0])
+        return jnp.tanh(forward(actor, pa, obs)[0])
 
     def behaviour(pa: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mean, log_std = actor.apply(pa, obs)
+        mean, log_std = forward(actor, pa, obs)
         return mean, jnp.exp(log_std)
 
     def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:

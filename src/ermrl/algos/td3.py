@@ -28,7 +28,7 @@ from ermrl.algos.common import (
     td_abs,
     td_target,
 )
-from ermrl.algos.networks import Actor, Critic
+from ermrl.algos.networks import Actor, Critic, forward
 from ermrl.algos.spec import AlgoSpec
 
 
@@ -66,7 +66,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
 
     def update(s: TD3State, b: Any) -> tuple[TD3State, dict, jax.Array]:
         key, k_noise = jax.random.split(s.key)
-        a_next = smoothed_target_action(actor.apply(s.actor_target, b.next_obs), k_noise,
+        a_next = smoothed_target_action(forward(actor, s.actor_target, b.next_obs), k_noise,
                                         c.target_noise, c.noise_clip)
         # Clipped double Q: the smaller of the twin target critics.
         q_next = critic.values(s.critic_target, b.next_obs, a_next).min(axis=0)
@@ -82,7 +82,7 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
 
         def actor_step(_: None) -> tuple[Any, Any, Any, Any, jax.Array]:
             def actor_loss(p: Any) -> jax.Array:  # Q1 alone: the twin is not evaluated
-                return -q1.values(first, b.obs, actor.apply(p, b.obs))[0].mean()
+                return -q1.values(first, b.obs, forward(actor, p, b.obs))[0].mean()
 
             first = jax.tree.map(lambda x: x[:1], pc)
 
@@ -101,10 +101,10 @@ def make(cfg: LearnerSettings, obs_dim: int, act_dim: int) -> Agent:
         return new, {"critic_loss": lc, "actor_loss": la, "q_mean": q.mean()}, td_abs(q, y)
 
     def act(pa: Any, obs: jax.Array) -> jax.Array:
-        return actor.apply(pa, obs)
+        return forward(actor, pa, obs)
 
     def behaviour(pa: Any, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
-        mu = actor.apply(pa, obs)
+        mu = forward(actor, pa, obs)
         return mu, jnp.zeros_like(mu)
 
     def q(pc: Any, obs: jax.Array, action: jax.Array) -> jax.Array:

@@ -237,7 +237,8 @@ def from_dict(d: dict[str, Any], cls: type[RunConfig] = RunConfig) -> RunConfig:
     unknown keys are an error."""
     d = dict(d)
     hints = get_type_hints(cls)  # read off the fields, so a new group needs no entry here
-    kw: dict[str, Any] = {k: t(**d.pop(k, {})) for k, t in hints.items() if is_dataclass(t)}
+    kw: dict[str, Any] = {k: t(**d.pop(k, {})) for k, t in hints.items()
+                          if isinstance(t, type) and is_dataclass(t)}
     if d.get("out") is not None:
         d["out"] = Path(d["out"])
     for k in d:

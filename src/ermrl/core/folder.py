@@ -48,8 +48,10 @@ def _not_in_place(path: Path, st: os.stat_result) -> UnsafePath | None:
     why = ("is not a regular file" if not stat.S_ISREG(st.st_mode) else
            f"has {st.st_nlink} names (a hard link: writing it in place would change a file "
            "outside the folder)" if st.st_nlink > 1 else None)
-    return why and UnsafePath(f"'{path}' {why}; replace it with a plain copy "
-                              "(cp --remove-destination) and run again")
+    if why is None:
+        return None
+    return UnsafePath(f"'{path}' {why}; replace it with a plain copy "
+                      "(cp --remove-destination) and run again")
 
 
 def _parts(name: str) -> tuple[str, ...]:

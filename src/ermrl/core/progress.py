@@ -7,6 +7,7 @@ import sys
 import time
 from collections.abc import Callable
 from types import TracebackType
+from typing import Any
 
 from rich.console import Console
 from rich.progress import (
@@ -22,7 +23,9 @@ from rich.progress import Progress as RichProgress
 class Progress:
     def __init__(self, total: int, enabled: bool = True, every: int = 250) -> None:
         self.enabled = enabled and sys.stderr.isatty()
-        self.total, self.every, self.bar, self.task = total, every, None, None
+        self.total, self.every = total, every
+        self.bar: RichProgress | None = None
+        self.task: Any = None
 
     def __enter__(self) -> Progress:
         if self.enabled:

@@ -42,7 +42,7 @@ def _hints(cls: type) -> dict[str, Any]:
 
 def check_types(obj: Any, prefix: str = "") -> None:
     """The Python API gets no parsing: a string where a number belongs is refused here too."""
-    hints = _hints(type(obj))
+    hints = _hints(obj.__class__)
     for f in dataclasses.fields(obj):
         value, hint = getattr(obj, f.name), hints[f.name]
         if dataclasses.is_dataclass(value):

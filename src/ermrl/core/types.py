@@ -48,14 +48,15 @@ class Batch(NamedTuple):
     def concat(cls, parts: list[Batch]) -> Batch:
         """The rows of `parts` in order; an optional column stays None only where every part
         lacks it."""
-        return cls(*(None if cols[0] is None else np.concatenate(cols) for cols in zip(*parts)))
+        return cls(*(None if cols[0] is None else np.concatenate(cols)  # type: ignore[arg-type]
+                     for cols in zip(*parts)))  # (the optional columns are None or arrays)
 
 
 class Sample(NamedTuple):
     """What a replay's `sample` returns."""
 
     batch: Batch
-    index: np.ndarray
+    slots: np.ndarray
     """Ring slot of each row, to hand back to `update_priorities`."""
     from_key: np.ndarray
     """True where the row came from ERM's key buffer (diagnostics)."""

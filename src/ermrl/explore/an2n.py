@@ -80,7 +80,8 @@ class KeyGate:
 class AN2N:
     """Add Noise to Noise: explore more in states similar to remembered dilemma states."""
 
-    train_columns = ("key_fraction_generated", "dilemma_size", "sim_mean", "sim_max")
+    train_columns: tuple[str, ...] = ("key_fraction_generated", "dilemma_size", "sim_mean",
+                                      "sim_max")
 
     def __init__(self, cfg: AN2NConfig, erm: ERMConfig, obs_dim: int, stochastic: bool,
                  gamma: float) -> None:
@@ -91,7 +92,7 @@ class AN2N:
         self.last_sim = -np.inf
         # What the next train.csv row reports: steps flagged key and the finite similarities
         # since the last row (train_row drains them; a checkpoint keeps them).
-        self.key_gen, self.sims = 0, []
+        self.key_gen, self.sims = 0, list[float]()
 
     def state(self) -> dict:
         s = {"memory": self.memory.state(), "gate": self.gate.state(),
@@ -124,7 +125,7 @@ class AN2N:
     def similarity(self, obs: np.ndarray) -> float:
         return self.memory.similarity(self._center(obs))
 
-    def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
+    def __call__(self, obs, loc, scale, rng, progress):
         if self.obs_mean is not None:
             self.obs_mean.update(obs)
         self.last_sim = self.similarity(obs)
@@ -143,7 +144,7 @@ class AN2N:
         return np.clip(loc + noise, -1.0, 1.0), key
 
     def observe_evaluation(self, episodes: Sequence[Episode], value: ValueFn | None,
-                           q: QFn | None) -> None:
+                           q: QFn | None = None) -> None:
         """Append this round's lowest-scored states to the dilemma memory (docs/method.md §2)."""
         c = self.cfg
         states = select_dilemma_states(episodes, c.k_dilemma, c.score, self.gamma, value, q,

@@ -41,12 +41,12 @@ class GaussianNoise(Stateless):
     def __init__(self, std: float) -> None:
         self.std = std
 
-    def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
+    def __call__(self, obs, loc, scale, rng, progress):
         return np.clip(loc + self.std * rng.standard_normal(loc.shape), -1.0, 1.0), False
 
 
 class PolicySample(Stateless):
     """SAC baseline: a = tanh(mean + std * xi)."""
 
-    def __call__(self, obs, loc, scale, rng, progress):  # type: ignore[no-untyped-def]
+    def __call__(self, obs, loc, scale, rng, progress):
         return np.tanh(loc + scale * rng.standard_normal(loc.shape)), False

@@ -13,7 +13,7 @@ import numpy as np
 
 from ermrl.core.config import ERMConfig
 from ermrl.core.types import Batch, Sample, Transition
-from ermrl.replay.samplers import RankFn, RankSampler, Sampler
+from ermrl.replay.samplers import RankFn, Sampler, as_sampler
 from ermrl.replay.single import LoopHooks
 from ermrl.replay.storage import Storage
 
@@ -46,15 +46,15 @@ class DualReplay(LoopHooks):
     non-key rows. A non-key row's index is its slot plus the key buffer's capacity, so that
     `update_priorities` finds each row's buffer from the index alone."""
 
-    train_columns = ("key_fraction_batch", "key_buffer_size", "non_key_buffer_size")
+    train_columns: tuple[str, ...] = ("key_fraction_batch", "key_buffer_size",
+                                      "non_key_buffer_size")
 
     def __init__(self, key: Storage, non: Storage,
                  samplers: RankFn | tuple[Sampler | RankFn, Sampler | RankFn],
                  cfg: ERMConfig) -> None:
         self.key, self.non, self.cfg = key, non, cfg
         pair = samplers if isinstance(samplers, tuple) else (samplers, samplers)
-        self.samplers: tuple[Sampler, Sampler] = tuple(  # type: ignore[assignment]
-            s if hasattr(s, "sample") else RankSampler(s) for s in pair)
+        self.samplers = as_sampler(pair[0]), as_sampler(pair[1])
         self.prioritized = any(s.prioritized for s in self.samplers)
         self.key_batch: list[float] = []  # each batch's share of key rows since the last row
 

@@ -94,9 +94,6 @@ class NStepReplay:
         # no update is owed before the first window has folded into a transition
         return self.inner.due(owed if len(self) else 0, episode_end)
 
-    def start_phase(self, k_total: int) -> None:
-        self.inner.start_phase(k_total)
-
     def train_row(self) -> dict:
         return self.inner.train_row()
 

@@ -123,7 +123,7 @@ class CombinedReplay(LoopHooks):
         last = store.gather_slots(newest)
         if rest.batch.weight is not None:
             last = last._replace(weight=np.ones(1, np.float32))
-        index = np.concatenate([rest.index, newest])
+        index = np.concatenate([rest.slots, newest])
         return Sample(Batch.concat([rest.batch, last]), index, np.zeros(len(index), bool))
 
     def update_priorities(self, index: np.ndarray, td_abs: np.ndarray) -> None:

@@ -10,7 +10,7 @@ keeps none.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Protocol, cast
 
 import numpy as np
 
@@ -50,6 +50,12 @@ class Sampler(Protocol):
     def start_phase(self, k_total: int) -> None: ...
     def state(self) -> dict: ...
     def restore(self, s: dict) -> None: ...
+
+
+def as_sampler(s: Sampler | RankFn) -> Sampler:
+    """A rank function (a plain function) as a RankSampler; a Sampler (an object with its own
+    `sample`) as it is: what a declaration's `make` gives may be either (spec.py)."""
+    return cast(Sampler, s) if hasattr(s, "sample") else RankSampler(s)
 
 
 class RankSampler:

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ermrl.core.types import Sample, Transition
-from ermrl.replay.samplers import RankFn, RankSampler, Sampler
+from ermrl.replay.samplers import RankFn, Sampler, as_sampler
 from ermrl.replay.storage import Storage
 
 
@@ -35,7 +35,7 @@ class SingleReplay(LoopHooks):
 
     def __init__(self, storage: Storage, sampler: Sampler | RankFn) -> None:
         self.storage = storage
-        self.sampler: Sampler = sampler if hasattr(sampler, "sample") else RankSampler(sampler)
+        self.sampler = as_sampler(sampler)
         self.prioritized = self.sampler.prioritized
 
     def __len__(self) -> int:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -50,7 +51,8 @@ def save(fig: plt.Figure, out: Folder, name: str) -> None:
     """PNG and SVG, each written whole or not at all (savefig writes in place); `name` is a
     render.stem."""
     fig.tight_layout()
-    for suffix, kw in ((".png", {"dpi": 110}), (".svg", {})):
+    formats: tuple[tuple[str, dict[str, Any]], ...] = ((".png", {"dpi": 110}), (".svg", {}))
+    for suffix, kw in formats:
         buf = io.BytesIO()
         fig.savefig(buf, format=suffix[1:], bbox_inches="tight", **kw)  # with a legend below
         out.write(f"{name}{suffix}", buf.getvalue())

@@ -25,7 +25,7 @@ def sampler_histogram(out: Folder, size: int = 1000, draws: int = 200_000) -> li
     bins = np.linspace(0, size, 41)
     for name, f in (("uniform", uniform), ("linear", linear)):
         age = f(size, draws, rng)
-        ax.hist(size - 1 - age, bins=bins, density=True, histtype="step", lw=1.6, label=name)
+        ax.hist(size - 1 - age, bins=bins.tolist(), density=True, histtype="step", lw=1.6, label=name)
     k = np.arange(size)  # age rank from the oldest
     ax.plot(k, (2 * k + 1) / size**2, "k--", lw=0.8, label="linear pmf (2k+1)/n²")
     ax.set(xlabel="buffer position (oldest 0 → newest)", ylabel="probability",

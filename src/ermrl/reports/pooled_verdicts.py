@@ -144,8 +144,9 @@ def _judged(cells: list[tuple[str, str]], got: Values, want: dict, analysis: Ana
     x, y = spec.compare
 
     def data(group: list[tuple[str, str]]) -> list[pooled.Cell]:
-        return [tuple(np.array([got[(a, e, v)][s] for s in want[(a, e, v)]]) for v in (x, y))
-                for a, e in group]
+        def arm(a: str, e: str, v: str) -> np.ndarray:
+            return np.array([got[(a, e, v)][s] for s in want[(a, e, v)]])
+        return [(arm(a, e, x), arm(a, e, y)) for a, e in group]
 
     paired = all(want[(a, e, x)] == want[(a, e, y)] for a, e in cells)  # seed by seed
     primary = pooled.test(data(cells), seed=seed, paired=paired)

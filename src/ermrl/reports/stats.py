@@ -58,7 +58,7 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
 
 
 @contextlib.contextmanager
-def global_numpy_seed(seed: int):  # type: ignore[no-untyped-def]
+def global_numpy_seed(seed: int):
     """rliable 1.2's bootstraps draw their resamples from numpy's global RNG (`np.random.choice`)
     and ignore the `random_state` they are handed, so a report's CIs changed from one run to the
     next. Each estimate is made with the global RNG seeded, and the caller's state put back."""
@@ -70,7 +70,7 @@ def global_numpy_seed(seed: int):  # type: ignore[no-untyped-def]
         np.random.set_state(saved)
 
 
-def interval(scores: dict, func, reps: int, seed: int):  # type: ignore[no-untyped-def]
+def interval(scores: dict, func, reps: int, seed: int):
     """rliable's stratified-bootstrap estimate, the same for the same scores and seed whatever
     was estimated before it."""
     from rliable import library as rly

@@ -20,6 +20,7 @@ the same classes. What a buffer cannot know by itself comes from outside:
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -115,7 +116,10 @@ class ErmrlReplayBuffer(ReplayBuffer):
         self.nstep = [NStep(n_steps, self.gamma) for _ in range(n_envs)] if n_steps > 1 else None
         self.added = 0  # transitions added (all envs)
         self.next_keys: np.ndarray | None = None  # set by AN2N before each add
-        self.last_index = self.last_from_key = self.last_weights = None
+        # the latest batch's slots, key flags and importance weights (PER's train() reads them)
+        self.last_index: np.ndarray | None = None
+        self.last_from_key: np.ndarray | None = None
+        self.last_weights: th.Tensor | None = None
 
     @classmethod
     def checked_options(cls, options: dict[str, Any], batch_size: int | None = None,
@@ -125,8 +129,9 @@ class ErmrlReplayBuffer(ReplayBuffer):
         return buffer_settings(cls.__name__, cls.kind, cls.group, cls.group_defaults, options,
                                batch_size)
 
-    def _make(self, capacity: int, obs_dim: int, act_dim: int) -> Any:
-        raise NotImplementedError
+    # (capacity, obs_dim, act_dim, **its settings group) -> the ermrl replay; each subclass's
+    # method names its own group's keyword, so the base declares only that it is callable
+    _make: Callable[..., Any]
 
     def start_learning(self, learning_starts: int, total_timesteps: int) -> None:
         """Called by ermrl's SB3 algorithms when learn() begins (PER's beta schedule)."""
@@ -140,7 +145,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
         if t == LEARN and self.needs_progress:
             raise ValueError(f"{type(self).__name__}: total_timesteps={LEARN!r}, but nothing told "
                              "it learn()'s T: add callback=ermrl.sb3.schedule.LearnSchedule()")
-        return min(self.added / t, 1.0) if t and t != LEARN else 0.0
+        return min(self.added / t, 1.0) if isinstance(t, int) and t > 0 else 0.0
 
     @progress.setter
     def progress(self, value: float) -> None:
@@ -175,12 +180,12 @@ class ErmrlReplayBuffer(ReplayBuffer):
     def on_add(self, episode_end: bool) -> None:
         """After each transition (ERE's episodic phases)."""
 
-    def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:  # type: ignore[override]
+    def sample(self, batch_size: int, env: Any = None) -> ReplayBufferSamples:
         if len(self.replay) == 0:
             raise ValueError(f"{type(self).__name__} is empty: nothing to sample")
         # the caller: an algorithm's train(), or a subclass's sample() that train() called
         s = self._draw(batch_size, _algorithm_of(sys._getframe(1), depth=2))
-        self.last_index, self.last_from_key = s.index, s.from_key
+        self.last_index, self.last_from_key = s.slots, s.from_key
         # len(reward), not batch_size: CER's total="bs+1" gives one row more than asked for
         b, shape = s.batch, (len(s.batch.reward), *self.obs_shape)
         self.last_weights = None if b.weight is None else self.to_torch(b.weight[:, None])
@@ -189,7 +194,8 @@ class ErmrlReplayBuffer(ReplayBuffer):
         reward = self._normalize_reward(b.reward[:, None], env)
         data = (obs, b.action, next_obs, b.terminated[:, None], reward)
         # n-step: SB3's algorithms bootstrap with `discounts` in place of their gamma
-        return ReplayBufferSamples(*(self.to_torch(np.asarray(x, np.float32)) for x in data),
+        o, a, no, d, r = (self.to_torch(np.asarray(x, np.float32)) for x in data)
+        return ReplayBufferSamples(o, a, no, d, r,
                                    None if b.discount is None else self.to_torch(b.discount[:, None]))
 
     def _draw(self, n: int, algorithm: BaseAlgorithm | None) -> Sample:
@@ -205,7 +211,7 @@ class ErmrlReplayBuffer(ReplayBuffer):
             self.replay.train_row()  # SB3 logs no train.csv: the replay's window is dropped
         if updates == 1:
             return parts[0]
-        return Sample(Batch.concat([p.batch for p in parts]), np.concatenate([p.index for p in parts]),
+        return Sample(Batch.concat([p.batch for p in parts]), np.concatenate([p.slots for p in parts]),
                       np.concatenate([p.from_key for p in parts]))
 
     def update_priorities(self, td_abs: np.ndarray) -> None:

@@ -70,7 +70,8 @@ class _AN2N(_Ermrl):
         super()._setup_model()
         if self.explorer is None:  # a loaded model keeps its memory and gate
             erm = getattr(self.replay_buffer, "erm", ERMConfig())
-            self.explorer = AN2N(self.an2n, erm, int(np.prod(self.observation_space.shape)),
+            obs_shape = self.observation_space.shape or ()  # a Box's: never None
+            self.explorer = AN2N(self.an2n, erm, int(np.prod(obs_shape)),
                                  self.stochastic, self.gamma)
             self.explorer_rng = np.random.default_rng(np.random.randint(2**31))
 
@@ -86,10 +87,11 @@ class _AN2N(_Ermrl):
         if self.num_timesteps < learning_starts:  # random warm-up, never key (docs/method.md §3)
             self._keys = np.zeros(n_envs, bool)
             return super()._sample_action(learning_starts, action_noise, n_envs)
-        loc, scale = self._behaviour(self._last_obs)
+        obs, explorer = np.asarray(self._last_obs), self._explorer()
+        loc, scale = self._behaviour(obs)
         progress = self.num_timesteps / self._total_timesteps
-        flat = np.asarray(self._last_obs).reshape(n_envs, -1)
-        out = [self.explorer(flat[i], loc[i], scale[i], self.explorer_rng, progress)
+        flat = obs.reshape(n_envs, -1)
+        out = [explorer(flat[i], loc[i], scale[i], self.explorer_rng, progress)
                for i in range(n_envs)]
         buffer_action = np.stack([a for a, _ in out]).astype(np.float32)
         self._keys = np.array([k for _, k in out])
@@ -115,12 +117,18 @@ class _AN2N(_Ermrl):
             self._an2n_env.reset(seed=(self.seed or 0) + 100)
         return self._an2n_env
 
+    def _explorer(self) -> AN2N:
+        """AN2N, which _setup_model made (a model is set up before it steps or evaluates)."""
+        assert self.explorer is not None
+        return self.explorer
+
     def _q(self, states: np.ndarray, scaled_actions: np.ndarray) -> np.ndarray:
         """min over the critics of Q(s, a)."""
         with th.no_grad():
             s = th.as_tensor(np.asarray(states, np.float32), device=self.device)
             a = th.as_tensor(np.asarray(scaled_actions, np.float32), device=self.device)
-            return th.cat(self.critic(s, a), dim=1).min(dim=1).values.cpu().numpy()
+            critic = self.critic  # type: ignore[attr-defined]  # TD3's, DDPG's and SAC's own
+            return th.cat(critic(s, a), dim=1).min(dim=1).values.cpu().numpy()
 
     def _greedy(self, states: np.ndarray) -> np.ndarray:
         with th.no_grad():
@@ -131,13 +139,13 @@ class _AN2N(_Ermrl):
         """One evaluation round: its lowest-scored states join the dilemma memory."""
         episodes = evaluate(self._evaluation_env(),
                             lambda o: self.predict(o, deterministic=True)[0], self.eval_episodes)
-        scale = self.policy.scale_action
-        self.explorer.observe_evaluation(
+        scale, explorer = self.policy.scale_action, self._explorer()
+        explorer.observe_evaluation(
             episodes, lambda s: self._q(s, self._greedy(s)),
             lambda s, a: self._q(s, scale(np.asarray(a))))
         self.logger.record("an2n/eval_return", float(np.mean(episode_returns(episodes))))
-        self.logger.record("an2n/dilemma_size", len(self.explorer.memory))
-        row = self.explorer.train_row(self._steps_made)  # drains the explorer's window
+        self.logger.record("an2n/dilemma_size", len(explorer.memory))
+        row = explorer.train_row(self._steps_made)  # drains the explorer's window
         self.logger.record("an2n/key_fraction", row["key_fraction_generated"])
         if "sim_mean" in row:
             self.logger.record("an2n/sim_mean", row["sim_mean"])

@@ -4,13 +4,18 @@ LAP's: prioritized.py)."""
 from __future__ import annotations
 
 import inspect
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 from ermrl.sb3.adapter import ErmrlReplayBuffer
 from ermrl.sb3.options import OptionError, unknown
 
+if TYPE_CHECKING:  # a mixin in front of SB3's algorithms: the type checker sees their attributes
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm as _Algorithm
+else:
+    _Algorithm = object
 
-class _Ermrl:
+
+class _Ermrl(_Algorithm):
     """Picks its default buffer, names itself to ermrl's buffers (with what it serves), tells them
     t/T before each update and the schedule when learn() begins, and refuses a misspelt option
     or a bad buffer option before SB3 builds anything."""

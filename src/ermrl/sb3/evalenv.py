@@ -38,8 +38,10 @@ def check_eval_env(owner: str, eval_env: Any) -> None:
                           f"that makes one, got {eval_env!r}")
 
 
-def copy_of(owner: str, train_env: VecEnv) -> gym.Env:
+def copy_of(owner: str, train_env: VecEnv | None) -> gym.Env:
     """The training env rebuilt from its spec, or the one-line refusal that says why not."""
+    if train_env is None:
+        raise OptionError(f"{owner} has no training env to copy into its evaluation env: {HOW}")
     venv = train_env
     while isinstance(venv, VecEnvWrapper):
         if not isinstance(venv, VecMonitor):

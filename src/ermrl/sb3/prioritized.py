@@ -10,13 +10,14 @@ the copy brought along before it is used, never drifting unseen.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, cast
 
 import numpy as np
 import torch as th
 from stable_baselines3 import DDPG, SAC, TD3
 from stable_baselines3.common.utils import polyak_update
 
+from ermrl.sb3.adapter import ErmrlReplayBuffer
 from ermrl.sb3.base import _Ermrl
 from ermrl.sb3.buffers import PrioritizedReplayBuffer
 
@@ -56,17 +57,28 @@ class _Prioritized(_Ermrl):
             raise ValueError(f"{type(self).__name__} needs a prioritized buffer: "
                              "PrioritizedReplayBuffer or LAPReplayBuffer (ermrl.sb3)")
 
+    def _ermrl_buffer(self) -> ErmrlReplayBuffer:
+        """The buffer train() draws from: ermrl's and prioritized, as _setup_model checked."""
+        return cast(ErmrlReplayBuffer, self.replay_buffer)
 
-class _PrioritizedTD3(_Prioritized):
+
+if TYPE_CHECKING:  # TD3's and DDPG's attributes, which the copied train() body reads
+    _TD3 = TD3
+else:
+    _TD3 = object
+
+
+class _PrioritizedTD3(_Prioritized, _TD3):
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
         """SB3's TD3.train with `prioritized_critic_loss`."""
-        self.replay_buffer.progress = 1.0 - self._current_progress_remaining
+        buffer = self._ermrl_buffer()
+        buffer.progress = 1.0 - self._current_progress_remaining
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            data = buffer.sample(batch_size, env=self._vec_normalize_env)
             with th.no_grad():
                 noise = data.actions.clone().data.normal_(0, self.target_policy_noise)
                 noise = noise.clamp(-self.target_noise_clip, self.target_noise_clip)
@@ -74,7 +86,7 @@ class _PrioritizedTD3(_Prioritized):
                 next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values
                 y = data.rewards + (1 - data.dones) * discount(self, data) * next_q
-            loss = prioritized_critic_loss(self.replay_buffer,
+            loss = prioritized_critic_loss(buffer,
                                            self.critic(data.observations, data.actions), y)
             critic_losses.append(loss.item())
             self.critic.optimizer.zero_grad()
@@ -110,7 +122,8 @@ class PERSAC(_Prioritized, SAC):
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
         """SB3's SAC.train with `prioritized_critic_loss` (halved, as SB3 halves its MSE)."""
-        self.replay_buffer.progress = 1.0 - self._current_progress_remaining
+        buffer = self._ermrl_buffer()
+        buffer.progress = 1.0 - self._current_progress_remaining
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
@@ -118,10 +131,11 @@ class PERSAC(_Prioritized, SAC):
         self._update_learning_rate(optimizers)
         ent_coefs, actor_losses, critic_losses = [], [], []
         for step in range(gradient_steps):
-            data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)
+            data = buffer.sample(batch_size, env=self._vec_normalize_env)
             actions_pi, log_prob = self.actor.action_log_prob(data.observations)
             log_prob = log_prob.reshape(-1, 1)
-            if self.ent_coef_optimizer is not None:
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:  # as SB3's
+                assert isinstance(self.target_entropy, float)  # own train() checks both
                 ent_coef = th.exp(self.log_ent_coef.detach())
                 ent_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
                 self.ent_coef_optimizer.zero_grad()
@@ -135,7 +149,7 @@ class PERSAC(_Prioritized, SAC):
                 next_q = th.cat(self.critic_target(data.next_observations, next_a), dim=1)
                 next_q = next_q.min(dim=1, keepdim=True).values - ent_coef * next_logp.reshape(-1, 1)
                 y = data.rewards + (1 - data.dones) * discount(self, data) * next_q
-            loss = 0.5 * prioritized_critic_loss(self.replay_buffer,
+            loss = 0.5 * prioritized_critic_loss(buffer,
                                                  self.critic(data.observations, data.actions), y)
             critic_losses.append(loss.item())
             self.critic.optimizer.zero_grad()

@@ -17,8 +17,10 @@ RL Zoo: `callback: ermrl.sb3.schedule.LearnSchedule` in the hyperparameter file.
 from __future__ import annotations
 
 import warnings
+from typing import cast
 
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 
 from ermrl.sb3.adapter import LEARN, ErmrlReplayBuffer
 
@@ -40,7 +42,7 @@ class LearnSchedule(BaseCallback):
             warnings.warn(f"{type(buffer).__name__}: total_timesteps={typed} replaced by "
                           f"learn()'s {total}; the schedule follows learn()", UserWarning,
                           stacklevel=2)
-        self.buffer.start_learning(self.model.learning_starts, total)
+        self.buffer.start_learning(cast(OffPolicyAlgorithm, self.model).learning_starts, total)
 
     def _on_step(self) -> bool:
         # The value ermrl's algorithms give at their next update: SB3 updates its own

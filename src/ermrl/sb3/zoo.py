@@ -22,9 +22,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from stable_baselines3.common.base_class import BaseAlgorithm
+
 from ermrl.sb3 import ERMDDPG, ERMSAC, ERMTD3, PERDDPG, PERSAC, PERTD3
 
-ALGOS = {"erm_td3": ERMTD3, "erm_sac": ERMSAC, "erm_ddpg": ERMDDPG,
+ALGOS: dict[str, type[BaseAlgorithm]] = {"erm_td3": ERMTD3, "erm_sac": ERMSAC, "erm_ddpg": ERMDDPG,
          "per_td3": PERTD3, "per_sac": PERSAC, "per_ddpg": PERDDPG}
 HYPERPARAMS = Path(__file__).parent / "hyperparams"
 

@@ -102,7 +102,8 @@ Retry = Callable[[Outcome], None]
 
 def execute_local(cfgs: list[RunConfig], out: Path, workers: int, retries: int, done: Done,
                   retry: Retry, tick: Tick, pin: bool = True) -> list[Outcome]:
-    queue, running, outcomes = list(cfgs), {}, []
+    queue, outcomes = list(cfgs), list[Outcome]()
+    running: dict[str, Any] = {}
     attempts = dict.fromkeys((c.name for c in cfgs), 0)
     cores, free = slot_cores(workers) if pin else None, list(range(workers))
     # The pool's cores are announced (their lock files held) for `--cpu auto` runs and Ray tasks.

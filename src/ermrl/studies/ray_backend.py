@@ -196,14 +196,15 @@ def execute_ray(cfgs: list[RunConfig], out: Path, workers: int, address: str | N
         raise ConfigError("--backend ray needs the ray extra: pip install 'ermrl[ray]'") from None
     resources, token = task_resources(), secrets.token_hex(16)
     Folder(out).sub(WORK).write("token", token.encode())
-    quiet = {"log_to_driver": False, "logging_level": "ERROR"}
+    quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": "ERROR"}
     if address:
         ray.init(address=address, **quiet)
     else:
         ray.init(num_cpus=workers, include_dashboard=False, **quiet)
     # Ray's own retries would start a lost run again with its first arguments, from step 0:
     # ermrl's retry sends the run's latest checkpoint instead.
-    task = ray.remote(num_cpus=1, max_retries=0, resources=resources or None)(ray_task)
+    extra: dict[str, Any] = {"resources": resources} if resources else {}
+    task = ray.remote(num_cpus=1, max_retries=0, **extra)(ray_task)
     inbox = _inbox(ray)
 
     def submit(c: RunConfig, attempt: int) -> None:

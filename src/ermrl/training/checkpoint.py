@@ -85,7 +85,7 @@ def restore_pytree(template: Any, arrays: dict[str, np.ndarray], prefix: str) ->
 
 # -- RNG states ----------------------------------------------------------------------------------
 def rng_state(gen: np.random.Generator) -> dict[str, Any]:
-    return gen.bit_generator.state
+    return dict(gen.bit_generator.state)
 
 
 # -- the file ----------------------------------------------------------------------------------

@@ -147,7 +147,7 @@ class Engine:
         self.state, metrics, td, self.next_behaviour = self.agent.train_step(
             self.state, sample.batch, np.asarray(self.obs, np.float32))
         if self.replay.prioritized:  # the one host round trip a prioritized replay costs
-            self.replay.update_priorities(sample.index, np.asarray(td))
+            self.replay.update_priorities(sample.slots, np.asarray(td))
         self.window.metrics.append(metrics)
         self.window.update_steps.append(t)
 

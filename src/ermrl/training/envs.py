@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
@@ -59,7 +60,7 @@ def _resolve(env_id: str, render_mode: str | None = None) -> gym.Env | str:
         if render_mode is None:
             return obj()
         try:
-            return obj(render_mode=render_mode)
+            return cast(Any, obj)(render_mode=render_mode)  # gym.Env's own takes none
         except TypeError:
             raise EnvError(f"env class '{env_id}' takes no render_mode argument, so it cannot "
                            "be filmed") from None
@@ -77,10 +78,10 @@ def make_env(env_id: str, max_episode_steps: int | None = None, rescale: bool = 
             env = gym.wrappers.TimeLimit(env, max_episode_steps)
     else:
         try:
-            render = {} if render_mode is None else {"render_mode": render_mode}
+            render: dict[str, Any] = {} if render_mode is None else {"render_mode": render_mode}
+            frame: dict[str, Any] = {} if size is None else {"width": size, "height": size}
             try:  # MuJoCo envs take a frame size; others (classic control) do not
-                env = gym.make(target, max_episode_steps=max_episode_steps, **render,
-                               **({} if size is None else {"width": size, "height": size}))
+                env = gym.make(target, max_episode_steps=max_episode_steps, **render, **frame)
             except TypeError:
                 env = gym.make(target, max_episode_steps=max_episode_steps, **render)
         except gym.error.Error as e:
@@ -89,7 +90,7 @@ def make_env(env_id: str, max_episode_steps: int | None = None, rescale: bool = 
         except ImportError as e:
             raise EnvError(f"environment '{env_id}' needs a missing package: {e}") from None
     check_spaces(env, env_id)
-    low, high = env.action_space.low, env.action_space.high
+    low, high = box(env.action_space).low, box(env.action_space).high
     if rescale and not (np.all(low == -1.0) and np.all(high == 1.0)):
         env = gym.wrappers.RescaleAction(env, np.float32(-1.0), np.float32(1.0))
     return env
@@ -109,11 +110,18 @@ def check_spaces(env: gym.Env, env_id: str) -> None:
                        "Box (use gymnasium.wrappers.FlattenObservation)")
 
 
+def box(space: gym.Space) -> gym.spaces.Box:
+    """A space check_spaces found to be a Box, as one."""
+    assert isinstance(space, gym.spaces.Box)
+    return space
+
+
 def env_dims(env: gym.Env) -> tuple[int, int]:
-    return int(env.observation_space.shape[0]), int(env.action_space.shape[0])
+    return box(env.observation_space).shape[0], box(env.action_space).shape[0]
 
 
 def action_bounds(env: gym.Env) -> tuple[list[float], list[float]]:
     """The env's own action box (before rescaling to [-1, 1]), for exporting the policy."""
     inner = env.env if isinstance(env, gym.wrappers.RescaleAction) else env
-    return inner.action_space.low.tolist(), inner.action_space.high.tolist()
+    space = box(inner.action_space)
+    return space.low.tolist(), space.high.tolist()

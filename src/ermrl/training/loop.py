@@ -13,7 +13,7 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -90,7 +90,8 @@ class Run:
             results.write_config(self.run_dir, to_dict(cfg), cfg.name, cfg.variant, obs_dim,
                                  act_dim)
         else:
-            offsets = self.resume_from(checkpoint.load(*saved, e.state))
+            arrays, meta = saved
+            offsets = self.resume_from(checkpoint.load(arrays, meta, e.state))
             results.record_resume(self.run_dir, e.t)
         folder = Folder(self.run_dir)
         self.eval_log = results.CsvLog(folder, results.EVAL,
@@ -203,7 +204,7 @@ def run(cfg: RunConfig, resume: bool = False, **parts: Any) -> Path:
         return _run(Run(cfg, resume, **parts))
 
 
-def resume(run_dir: Path, cpu: int | str | None = None,
+def resume(run_dir: Path, cpu: int | Literal["auto"] | None = None,
            allow_import: tuple[str, ...] = ()) -> Path:
     """Continue a stopped or killed run from its last checkpoint (`ermrl resume`), optionally
     held to another core than it had. A 'module:Class' env, algorithm or replay in the folder's

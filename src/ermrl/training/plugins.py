@@ -162,9 +162,9 @@ def load_all(configs: list[dict[str, Any]], where: str) -> type[RunConfig]:
     algorithms and variants), each loaded; the user's own (a grid they named)."""
     groups: dict[str, type] = {}
     for config in configs:
-        cls = load(config, where=where)
-        groups |= {f.name: f.type for f in dataclasses.fields(cls)
-                   if f.name not in RUN_FIELDS}  # with_groups gives real types, not strings
+        default = load(config, where=where)()
+        groups |= {f.name: type(getattr(default, f.name)) for f in dataclasses.fields(default)
+                   if f.name not in RUN_FIELDS}
     return with_groups(tuple(sorted(groups.items(), key=lambda g: g[0])))
 
 
