@@ -10,7 +10,7 @@ DEMO_STAMP := $(VENV)/.installed-report-$(HASH)
 TEST_STAMP := $(VENV)/.installed-test-$(HASH)
 PIP_QUIET ?= -q
 
-.PHONY: install install-demo demo test lint constraints clean
+.PHONY: install install-demo demo test lint docs constraints clean
 
 install: $(TEST_STAMP)
 install-demo: $(DEMO_STAMP)
@@ -41,11 +41,16 @@ test: $(TEST_STAMP)
 # ruff, mypy over src/ (pyproject.toml's [tool.mypy]), and no Python file over 400 lines (a
 # module that long is doing two things).
 lint: $(TEST_STAMP)
-	$(BIN)/ruff check src tests benchmarks examples
+	$(BIN)/ruff check src tests benchmarks examples tools
 	$(BIN)/mypy
-	@long=$$(find src tests benchmarks examples -name '*.py' -exec awk 'END { if (NR > 400) \
+	@long=$$(find src tests benchmarks examples tools -name '*.py' -exec awk 'END { if (NR > 400) \
 	  print FILENAME ": " NR " lines (the ceiling is 400)" }' {} \;); \
 	if [ -n "$$long" ]; then echo "$$long"; exit 1; fi
+
+# The documentation site (mkdocs.yml) into build/site, strict: a broken link, anchor or
+# cross-reference fails; offline. NO_MKDOCS_2_WARNING: Material's notice about MkDocs 2.
+docs: $(TEST_STAMP)
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
 
 # constraints.txt is `pip freeze` of exactly the environment `make test` builds, made in a fresh
 # venv from the current pins (UPGRADE=1: from the newest versions pyproject.toml allows).
