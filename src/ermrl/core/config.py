@@ -40,6 +40,7 @@ from ermrl.core.settings import (
     PERConfig,
     SACConfig,
     TD3Config,
+    WandbConfig,
 )
 
 # The CLI's vocabulary of built-in kinds (tyro offers these choices); each is declared, with
@@ -153,6 +154,9 @@ class RunConfig:
     """Write a train.csv row every this many env steps."""
     tensorboard: bool = False
     """Also log to TensorBoard (needs the 'tensorboard' extra)."""
+    track: Literal["wandb"] | None = None
+    """Also log to Weights & Biases (needs the 'wandb' extra; where: --wandb.*): the config,
+    every train.csv and eval.csv row, one W&B run across resumes."""
     progress: bool = True
     """Show a progress bar when stderr is a terminal."""
     cpu: int | Literal["auto"] | None = None
@@ -178,6 +182,7 @@ class RunConfig:
     lap: LAPConfig = field(default_factory=LAPConfig)
     ere: EREConfig = field(default_factory=EREConfig)
     cer: CERConfig = field(default_factory=CERConfig)
+    wandb: WandbConfig = field(default_factory=WandbConfig)
 
     @property
     def variant(self) -> str:

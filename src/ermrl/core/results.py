@@ -40,8 +40,8 @@ CHECKPOINT = "checkpoint.safetensors"  # written by checkpoint.py (JAX); named h
 MANIFEST = "sweep.json"  # a sweep's expected runs, read by the report
 # Fields that say where or how a run is shown, not what it computes: a resume or a rerun sweep
 # may change them.
-PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "checkpoint_every",
-                "keep_checkpoint", "cpu")
+PRESENTATION = ("out", "overwrite", "progress", "tensorboard", "track", "wandb",
+                "checkpoint_every", "keep_checkpoint", "cpu")
 
 
 def comparable(config: dict[str, Any], groups_read: Callable[[RunConfig], frozenset[str]],

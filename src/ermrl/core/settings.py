@@ -12,6 +12,7 @@ from ermrl.core.fields import (
     AT_LEAST_0,
     POSITIVE,
     UNIT,
+    Check,
     above,
     at_least,
     checked,
@@ -170,3 +171,21 @@ class CERConfig:
     """How the rest of the batch is drawn (per: with --per.* settings; the newest gets weight 1)."""
     total: Literal["bs", "bs+1"] = "bs"
     """'bs': bs - 1 drawn + the newest; 'bs+1': bs drawn + the newest."""
+
+
+TEXT = Check(lambda v: 0 < len(v) <= 128 and v.isprintable(),
+             "must be 1 to 128 printable characters")
+
+
+@dataclass(frozen=True)
+class WandbConfig:
+    """Where --track wandb logs (docs/usage.md, experiment tracking). Presentation only: a
+    resume and a sweep's skip never compare it."""
+
+    project: str = checked("ermrl", TEXT)
+    """W&B project."""
+    entity: str | None = checked(None, TEXT)
+    """W&B entity (a user or team); unset: your default one."""
+    group: str | None = checked(None, TEXT)
+    """W&B group of runs; a sweep sets its grid's name (each run's job type is its algorithm and
+    variant)."""

@@ -47,27 +47,31 @@ def load_grid(preset: str | None, file: Path | None) -> Grid:
         if preset not in PRESETS:
             raise ConfigError(f"--preset must be one of {', '.join(PRESETS)}, got '{preset}'")
         text = resources.files("ermrl.presets").joinpath(f"{preset}.toml").read_text()
-        where = f"preset '{preset}'"
+        where, name = f"preset '{preset}'", preset
     else:
         assert file is not None
         if not file.is_file():
             raise ConfigError(f"--file '{file}' does not exist")
-        text, where = file.read_text(), f"'{file}'"
+        text, where, name = file.read_text(), f"'{file}'", file.stem
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{where} is not valid TOML: {e}") from None
     except RecursionError:
         raise ConfigError(f"{where} nests its arrays or tables too deep to read") from None
-    return parse_grid(raw, where)
+    return parse_grid(raw, where, name)
 
 
-def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
-    known = {f.name for f in dataclasses.fields(Grid)} - {"custom"}  # "analysis": a table
+def parse_grid(raw: dict[str, Any], where: str = "grid", name: str = "grid") -> Grid:
+    """`name` (the preset's, or the grid file's stem) groups the runs in a tracker."""
+    known = {f.name for f in dataclasses.fields(Grid)} - {"custom"} | {"track"}
     if unknown := sorted(set(raw) - known):
         raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; "
                           f"a grid has {', '.join(sorted(known))}")
     check_shapes(raw, where)
+    if "track" in raw:  # a table of its own in the file; every run's settings here
+        raw = {**raw, "overrides": {**raw.get("overrides", {}), **track(raw["track"], where,
+                                                                        name)}}
     variants = raw.get("variants", ("base",))
     custom = custom_variants(variants, where) if isinstance(variants, dict) else {}
     try:
@@ -97,6 +101,27 @@ def parse_grid(raw: dict[str, Any], where: str = "grid") -> Grid:
         raise ConfigError(f"{where}: seeds must be integers in [0, 2**63 - 1], got "
                           f"{list(grid.seeds)}")
     return grid
+
+
+TRACK_KEYS = ("wandb", "project", "entity", "group")
+
+
+def track(table: Any, where: str, name: str) -> dict[str, Any]:
+    """A grid's `[track]` (wandb = true, project, entity, group) as run settings: W&B's group
+    is the grid's name unless the table names one."""
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: [track] must be a table (wandb = true, project = ...), "
+                          f"got {table!r}"[:200])
+    if bad := sorted(set(table) - set(TRACK_KEYS)):
+        raise ConfigError(f"{where}: [track] has no key {', '.join(bad)}; it takes "
+                          f"{', '.join(TRACK_KEYS)}"[:300])
+    if not isinstance(table.get("wandb", False), bool):
+        raise ConfigError(f"{where}: [track] wandb must be true or false, got "
+                          f"{table['wandb']!r}"[:200])
+    if not table.get("wandb", False):
+        return {}
+    group = {k: table[k] for k in ("project", "entity") if k in table}
+    return {"track": "wandb", "wandb": {**group, "group": table.get("group", name)}}
 
 
 def apply_settings(grid: Grid, settings: list[str]) -> Grid:

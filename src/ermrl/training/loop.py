@@ -31,13 +31,8 @@ from ermrl.training.envs import action_bounds, env_dims, make_env
 from ermrl.training.evaluate import episode_returns
 from ermrl.training.logwindow import LogWindow
 from ermrl.training.policy import FILENAME, save_policy
-from ermrl.training.tracking import TensorBoard
 
 log = logging.getLogger("ermrl")
-
-
-def _tensorboard(cfg: RunConfig, run_dir: Path) -> TensorBoard | None:
-    return TensorBoard(run_dir) if cfg.tensorboard else None
 
 
 class Run:
@@ -98,7 +93,7 @@ class Run:
                                        results.eval_columns(cfg.eval_episodes), offsets["eval"])
         self.train_log = results.CsvLog(folder, results.TRAIN, self._train_columns(),
                                         offsets["train"])
-        self.tb = _tensorboard(cfg, self.run_dir)
+        self.trackers = tracking.Trackers(cfg, self.run_dir)
         self.started = (time.monotonic(), e.t, len(results.read_config(self.run_dir)
                                                    .get("usage", [])))
         every = cfg.checkpoint_every
@@ -117,8 +112,7 @@ class Run:
         row = results.eval_row(t, episode_returns(episodes), [len(ep.rewards) for ep in episodes])
         self.last_eval = row["mean_return"]
         self.eval_log.row(row)
-        if self.tb is not None:
-            self.tb.log("eval", {"mean_return": row["mean_return"]}, t)
+        self.trackers.log("eval", row, t)
         if self.to_record and self.to_record[0] <= t:
             self.to_record = [s for s in self.to_record if s > t]
             states = np.concatenate([ep.states for ep in episodes])
@@ -134,8 +128,7 @@ class Run:
                            updates=self.cfg.updates_per_step > 1)
         e.window = LogWindow(t_start=t)
         self.train_log.row(row)
-        if self.tb is not None:
-            self.tb.log("train", row, t)
+        self.trackers.log("train", row, t)
 
     # -- checkpoints -----------------------------------------------------------------------------
     def snapshot(self, t: int) -> checkpoint.Snapshot:
@@ -173,7 +166,7 @@ class Run:
 
     def close(self, done: bool = False) -> None:
         """The logs, then (a finished run) DONE and the checkpoint's removal, then the
-        TensorBoard writer and the lock: DONE is written while the folder is still locked, so
+        trackers (TensorBoard, W&B) and the lock: DONE is written while the folder is still locked, so
         no sweep sees the run unfinished and free."""
         self.eval_log.close()
         self.train_log.close()
@@ -181,8 +174,7 @@ class Run:
             results.mark_done(self.run_dir)
             if not self.cfg.keep_checkpoint:
                 Folder(self.run_dir).remove(checkpoint.FILENAME)
-        if self.tb is not None:
-            self.tb.close()
+        self.trackers.close()
         self.lock.release()
 
 

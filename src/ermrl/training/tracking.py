@@ -1,4 +1,5 @@
-"""Experiment trackers beside the run folder's CSV logs: TensorBoard (`--tensorboard`).
+"""Experiment trackers beside the run folder's CSV logs: TensorBoard (`--tensorboard`) and
+Weights & Biases (`--track wandb`, wandb_tracker.py), behind one `Trackers`.
 
 A tracker is told every eval.csv and train.csv row under its section ('eval', 'train') with the
 row's step. A resumed run writes again the rows after its checkpoint, which the killed session
@@ -14,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from ermrl.core import reading
+from ermrl.core.config import RunConfig
 from ermrl.core.errors import RunDirError
 from ermrl.core.folder import Folder
 
@@ -62,3 +64,22 @@ def _read_logged(path: Path) -> dict[str, int]:
         raise RunDirError(f"'{path}' is not what ermrl writes there; delete it (TensorBoard may "
                           "then show the steps since the last checkpoint twice)")
     return got
+
+
+class Trackers:
+    """Every tracker a run logs to, each told every row (each drops what it sent before)."""
+
+    def __init__(self, cfg: RunConfig, run_dir: Path) -> None:
+        from ermrl.training.wandb_tracker import Guarded
+
+        self.items: list[Any] = [TensorBoard(run_dir)] if cfg.tensorboard else []
+        if cfg.track == "wandb":
+            self.items.append(Guarded(cfg, run_dir))
+
+    def log(self, section: str, row: dict[str, Any], step: int) -> None:
+        for tracker in self.items:
+            tracker.log(section, row, step)
+
+    def close(self) -> None:
+        for tracker in self.items:
+            tracker.close()
