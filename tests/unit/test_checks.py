@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from ermrl.core import results
 from ermrl.core.checks import validate
 from ermrl.core.config import (
     SETTINGS_GROUPS,
@@ -42,7 +43,8 @@ def test_every_numeric_field_has_a_check_or_is_named_free():
 def test_settings_groups_are_runconfigs_nested_groups():
     nested = [f.name for f in dataclasses.fields(RunConfig)
               if dataclasses.is_dataclass(getattr(RunConfig(), f.name))]
-    assert tuple(nested) == SETTINGS_GROUPS
+    assert tuple(nested) == (*SETTINGS_GROUPS, "wandb")  # W&B's: where a run is shown only
+    assert "wandb" in results.PRESENTATION
 
 
 def test_defaults_pass_their_own_checks():

@@ -49,7 +49,8 @@ from ermrl.core.settings import (
 # declaration in the user's own package (docs/extending.md; training/plugins.py loads it).
 Algo = Literal["ddpg", "td3", "sac", "random"]
 RANDOM = "random"  # the paper's Random row: evaluation of the uniform random policy, no learner
-SETTINGS_GROUPS = ("td3", "sac", "erm", "an2n", "per", "lap", "ere", "cer")  # RunConfig's nested ones
+# the nested groups a run's numbers may read (the other one, wandb, says only where it is shown)
+SETTINGS_GROUPS = ("td3", "sac", "erm", "an2n", "per", "lap", "ere", "cer")
 LEARNERS: tuple[str, ...] = tuple(a for a in get_args(Algo) if a != RANDOM)
 ReplayKind = Literal["uniform", "linear", "erm", "per", "lap", "pal", "ere", "cer"]
 ExploreKind = Literal["gaussian", "an2n"]
