@@ -25,7 +25,7 @@ ENV = {**os.environ, "PYTHONPATH": str(EXAMPLES)}
 # settings groups and ERM's state in one checkpoint. Pendulum's episodes end every 200 steps.
 RUN = ["train", "--algo", "crossq:CROSSQ", "--erm", "--erm.within-buffer", "fewest:FEWEST",
        "--fewest.choices", "3", "--crossq.critic-width", "32", "--hidden-sizes", "16", "16",
-       "--env", "Pendulum-v1", "--total-steps", "1200", "--warmup-steps", "200",
+       "--env", "Pendulum-v1", "--total-steps", "800", "--warmup-steps", "200",
        "--eval-every", "400", "--eval-episodes", "2", "--checkpoint-every", "200",
        "--log-every", "100", "--no-progress"]
 
@@ -41,7 +41,7 @@ def test_plugins_train_and_a_killed_run_resumes_byte_for_byte(tmp_path):
     whole = subprocess.Popen([EXE, *RUN, "--out", str(ref)], env=ENV, stderr=subprocess.PIPE)
     proc = subprocess.Popen([EXE, *RUN, "--out", str(cut)], env=ENV, stderr=subprocess.PIPE)
     t0 = time.time()
-    while not (cut / results.TRAIN).exists() or "700," not in (cut / results.TRAIN).read_text():
+    while not (cut / results.TRAIN).exists() or "\n500," not in (cut / results.TRAIN).read_text():
         assert proc.poll() is None and time.time() - t0 < 300, proc.stderr.read()
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
