@@ -148,3 +148,29 @@ def test_sb3_learns_with_the_example_sampler(monkeypatch):
     with pytest.raises(ValueError, match=r"fewest.choices must be in \[1, 64\], got 0"):
         TD3("MlpPolicy", "Pendulum-v1", replay_buffer_class=SamplerReplayBuffer,
             replay_buffer_kwargs=dict(sampler="fewest:FEWEST", fewest=dict(choices=0)))
+
+
+def test_a_sampler_loaded_for_erm_first_still_serves_replay_and_bad_modules_are_one_line(
+        tmp_path, monkeypatch, capsys):
+    from ermrl.core.errors import ConfigError
+    from ermrl.studies.grids import expand, parse_grid
+
+    monkeypatch.syspath_prepend(str(EXAMPLES))
+    raw = {"algos": ["td3"], "envs": ["Pendulum-v1"], "variants": {
+        "inerm": {"replay": "erm", "explore": "an2n", "erm": {"within_buffer": "fewest:FEWEST"}},
+        "alone": {"replay": "fewest:FEWEST", "explore": "gaussian"}}}
+    assert [c.variant for c in expand(parse_grid(raw), tmp_path)] == ["inerm", "alone"]
+    (tmp_path / "crossq_copy.py").write_text((EXAMPLES / "crossq.py").read_text())
+    for twin in ("twin_a", "twin_b"):  # two algorithms of one NAME, reading TD3's group
+        (tmp_path / f"{twin}.py").write_text("from ermrl.algos import ALGOS, AlgoSpec\n"
+                                             "TD3X = AlgoSpec('td3x', ALGOS['td3'].make, 'td3')\n")
+    (tmp_path / "broken.py").write_text("raise RuntimeError('boom')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(ConfigError, match="declares the settings group 'crossq', which another"):
+        expand(parse_grid({"algos": ["crossq:CROSSQ", "crossq_copy:CROSSQ"],
+                           "envs": ["Pendulum-v1"]}), tmp_path)
+    with pytest.raises(ConfigError, match="two runs named 'td3x-base-Pendulum-v1-s0'"):
+        expand(parse_grid({"algos": ["twin_a:TD3X", "twin_b:TD3X"], "envs": ["Pendulum-v1"]}),
+               tmp_path)
+    assert main(["train", "--algo", "broken:X", "--out", str(tmp_path / "r")]) == 2
+    assert "importing 'broken' failed: RuntimeError: boom" in capsys.readouterr().err

@@ -17,13 +17,14 @@ from ermrl.training import checkpoint, loop
 from helpers import tiny
 
 wandb = pytest.importorskip("wandb")
-from wandb_offline import runs  # noqa: E402 - after the skip: it reads W&B's protobufs
+from ermrl.training.wandb_log import history  # noqa: E402 - after the skip: W&B's protobufs
+from wandb_offline import runs  # noqa: E402
 
 EXE = str(Path(sys.executable).with_name("ermrl"))
 GRID = ('algos = ["td3"]\nvariants = ["base", "erm"]\nenvs = ["Pendulum-v1"]\nseeds = [0]\n'
         '[track]\nwandb = true\nproject = "erm-test"\n'
         "[overrides]\ntotal_steps = 1000\nwarmup_steps = 200\neval_every = 400\n"
-        "eval_episodes = 1\nhidden_sizes = [16, 16]\ncheckpoint_every = 200\nlog_every = 100\n")
+        "eval_episodes = 1\nhidden_sizes = [16, 16]\ncheckpoint_every = 200\nlog_every = 5\n")
 
 
 def without_speed(path: Path) -> list[list[str]]:
@@ -70,10 +71,11 @@ def test_a_tracked_sweep_with_a_killed_run_reads_back_each_step_once(tmp_path, o
         train = [int(r["step"]) for r in results.read_csv(out / name / results.TRAIN)]
         evals = [int(r["step"]) for r in results.read_csv(out / name / results.EVAL)]
         assert logged_steps(run, "train") == train and logged_steps(run, "eval") == evals
-    # two sessions of one W&B run: the killed one's rows were lost with W&B's buffer and sent
-    # again by the resume, none twice
+    # two sessions of one W&B run: W&B had written part of the killed one's rows (read from its
+    # log by the resume), lost the rest with its buffer (sent again by the resume), none twice
     killed = json.loads((first / "wandb.json").read_text())["id"]
-    assert len(list(offline.glob(f"offline-run-*-{killed}"))) == 2
+    sessions = sorted(offline.glob(f"offline-run-*-{killed}/run-{killed}.wandb"))
+    assert len(sessions) == 2 and 0 < len(history(sessions[0])) < len(train)
 
 
 def test_training_is_the_same_with_and_without_tracking(tmp_path, offline):
@@ -86,13 +88,16 @@ def test_training_is_the_same_with_and_without_tracking(tmp_path, offline):
     assert run["config"]["replay"] == "erm" and "train/key_fraction_batch" in run["history"][-1]
 
 
-def test_a_folder_from_another_project_starts_a_new_linked_run(tmp_path, offline):
+@pytest.mark.parametrize("theirs", [{"entity": "alice", "project": "theirs", "user": "alice"},
+                                    {"entity": "", "project": "ermrl", "user": "not-you"}])
+def test_a_folder_from_elsewhere_starts_a_new_linked_run(tmp_path, offline, theirs):
+    """Another entity and project, or offline (no entity) the same project by another user."""
     cfg = tiny(tmp_path / "run", algo="td3", env="Pendulum-v1", total_steps=400,
                track="wandb")
     run_dir = cfg.run_dir()
     run_dir.mkdir()
     (run_dir / "wandb.json").write_text(json.dumps(
-        {"id": "theirs01", "entity": "alice", "project": "theirs", "logged": {"train": 10**9}}))
+        {"id": "theirs01", **theirs, "logged": {"train": 10**9}, "open": False}))
     from ermrl.training.wandb_tracker import WandB
 
     tracker = WandB(cfg, run_dir, wandb)
@@ -128,5 +133,8 @@ def test_a_grids_track_table_is_every_runs_tracking(tmp_path):
     raw = {"algos": ["td3"], "envs": ["Pendulum-v1"], "track": {"wandb": True, "project": "p"}}
     (cfg,) = expand(parse_grid(raw, name="table1"), tmp_path)
     assert cfg.track == "wandb" and (cfg.wandb.project, cfg.wandb.group) == ("p", "table1")
+    both = {**raw, "overrides": {"wandb": {"entity": "team", "project": "mine"}}}
+    (cfg,) = expand(parse_grid(both, name="table1"), tmp_path)
+    assert (cfg.wandb.entity, cfg.wandb.project) == ("team", "p")  # [track] has the last word
     with pytest.raises(ConfigError, match=r"\[track\] has no key projcet; it takes wandb"):
         parse_grid({**raw, "track": {"wandb": True, "projcet": "p"}})

@@ -12,6 +12,7 @@ Each run gets its own folder `<out>/<run name>`; sweep.py plans and runs them.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import tomllib
 from dataclasses import dataclass, field
@@ -70,8 +71,8 @@ def parse_grid(raw: dict[str, Any], where: str = "grid", name: str = "grid") -> 
                           f"a grid has {', '.join(sorted(known))}")
     check_shapes(raw, where)
     if "track" in raw:  # a table of its own in the file; every run's settings here
-        raw = {**raw, "overrides": {**raw.get("overrides", {}), **track(raw["track"], where,
-                                                                        name)}}
+        raw = {**raw, "overrides": with_tracking(raw.get("overrides", {}), raw["track"], where,
+                                                 name)}
     variants = raw.get("variants", ("base",))
     custom = custom_variants(variants, where) if isinstance(variants, dict) else {}
     try:
@@ -121,7 +122,17 @@ def track(table: Any, where: str, name: str) -> dict[str, Any]:
     if not table.get("wandb", False):
         return {}
     group = {k: table[k] for k in ("project", "entity") if k in table}
-    return {"track": "wandb", "wandb": {**group, "group": table.get("group", name)}}
+    return {"track": "wandb", "wandb": {**group, "group": table.get("group", name[:128])}}
+
+
+def with_tracking(overrides: dict[str, Any], table: Any, where: str, name: str,
+                  ) -> dict[str, Any]:
+    """The overrides with a [track] table's settings; [overrides.wandb] may say more, and
+    [track] has the last word."""
+    tracking = track(table, where, name)
+    if "wandb" in tracking:
+        tracking["wandb"] = {**overrides.get("wandb", {}), **tracking["wandb"]}
+    return {**overrides, **tracking}
 
 
 def apply_settings(grid: Grid, settings: list[str]) -> Grid:
@@ -225,8 +236,15 @@ def expand(grid: Grid, out: Path, max_runs: int = MAX_RUNS) -> list[RunConfig]:
         except (TypeError, ValueError, ConfigError) as e:
             raise ConfigError(f"{at} does not make a valid config: {e}") from None
         cfgs.append(cfg)
+    _check_names([c.name for c in cfgs])
     _check_envs({c.env for c in cfgs})
     return cfgs
+
+
+def _check_names(names: list[str]) -> None:
+    if twice := sorted(n for n, k in collections.Counter(names).items() if k > 1):
+        raise ConfigError(f"the grid makes two runs named {twice[0]!r} (two kinds of one NAME, "
+                          "e.g. a:CROSSQ and b:CROSSQ): they would share a folder; rename one")
 
 
 def _check_envs(envs: set[str]) -> None:

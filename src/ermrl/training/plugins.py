@@ -36,7 +36,7 @@ from ermrl.replay import REPLAYS, SAMPLERS, ReplaySpec, SamplerSpec
 from ermrl.replay.kinds import single_buffer
 
 RUN_FIELDS = frozenset(f.name for f in dataclasses.fields(RunConfig))
-GROUPS: set[str] = set()  # the settings groups of the kinds loaded in this process
+GROUPS: dict[str, type] = {}  # the settings groups of the kinds loaded in this process
 
 # Where a config names a kind: (its key path in config.json, the flag, what it may name).
 PLACES = (("algo",), "--algo"), (("replay",), "--replay"), (("erm", "within_buffer"),
@@ -66,6 +66,9 @@ def _import(path: str, flag: str, allowed: tuple[str, ...] | None, where: str) -
     except ImportError as e:
         raise ConfigError(f"{flag} {path!r}: cannot import {module!r} ({e}); install its "
                           "package or put its folder on PYTHONPATH") from None
+    except Exception as e:  # its own code failed (a SyntaxError, a raise at import)
+        raise ConfigError(f"{flag} {path!r}: importing {module!r} failed: {type(e).__name__}: "
+                          f"{str(e)[:200]}") from None
     if not hasattr(mod, attr):
         raise ConfigError(f"{flag} {path!r}: module {module!r} has no {attr!r}")
     return getattr(mod, attr)
@@ -106,6 +109,8 @@ def _registered(path: str, flag: str) -> AlgoSpec | ReplaySpec | SamplerSpec | N
     if flag == "--algo":
         return ALGOS.get(path)
     # a sampler under --replay is registered as both: its group is the sampler's
+    if flag == "--replay" and path in SAMPLERS and path not in REPLAYS:
+        REPLAYS[path] = single_buffer(path)  # loaded first for --erm.within-buffer
     return SAMPLERS.get(path) or (REPLAYS.get(path) if flag == "--replay" else None)
 
 
@@ -149,8 +154,11 @@ def load(config: dict[str, Any], allowed: tuple[str, ...] | None = None,
             _check_spec(spec, path, flag)
             _register(path, spec, flag)
         if (g := _group(spec)) is not None:
+            if GROUPS.get(g[0], g[1]) is not g[1]:
+                raise ConfigError(f"{flag} {path!r} declares the settings group {g[0]!r}, which "
+                                  "another kind loaded here declares too; give it another NAME")
             groups[g[0]] = g[1]
-            GROUPS.add(g[0])
+            GROUPS[g[0]] = g[1]
     try:
         return with_groups(tuple(sorted(groups.items(), key=lambda g: g[0])))
     except ValueError as e:

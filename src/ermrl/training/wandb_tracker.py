@@ -6,18 +6,19 @@ diagnostics are train.csv columns); a sweep's runs grouped by their grid (`--wan
 by algorithm and variant (the job type).
 
 A resumed run continues the same W&B run: its id is kept in the run folder (`wandb.json`), and
-used again when the run logs to the same entity and project as before. Otherwise (a folder
-someone sent you, another project) a new W&B run starts under the same name, its config noting
-the id it continues, so nobody's run is logged into from a copy of their folder.
+used again when the same user logs to the same entity and project as before. Otherwise (a
+folder someone sent you, another project) a new W&B run starts under the same name, its config
+noting the id it continues, so nobody's run is logged into from a copy of their folder.
 
-No step twice, none lost: W&B holds what it was sent in a buffer of its own until the run
-finishes (offline, nothing reaches the disk before; a SIGKILL loses it), so the last step of
-each section is recorded beside the id only once W&B has finished a session. A resume sends
-first the logs' rows after that step, from train.csv and eval.csv as the checkpoint left them,
-then training's. A session that finished sent everything; one that was killed had its rows
-lost with W&B's buffer, and they are sent again. (Online, W&B also ignores a step it already
-holds; offline, a killed session whose buffer W&B had partly written would hold those rows
-twice once synced.)
+No step twice, none lost. W&B writes (offline) or uploads (online) what it is sent from a
+buffer of its own, some time after it is sent, so a SIGKILL loses the rows still in that
+buffer. The last step of each section is recorded beside the id when W&B has finished a
+session, and the record says whether a session is open. A resume then knows what W&B holds:
+after a finished session, everything up to the recorded steps; after a killed one, what W&B
+itself says it holds (online, the resumed run's step, below which W&B ignores a row; offline,
+the last step of each section in the killed sessions' own logs, wandb_log.py). It sends first
+the rows of train.csv and eval.csv after those steps, as the checkpoint left them, then
+training's.
 
 Tracking never changes or stops training: a missing package, a failing init or a failing log
 is one line on stderr, and the run goes on without W&B. WANDB_MODE=offline works as W&B's
@@ -26,6 +27,7 @@ own (the tests run only offline).
 
 from __future__ import annotations
 
+import getpass
 import json
 import re
 import sys
@@ -37,6 +39,7 @@ from ermrl.core.config import RunConfig, kind_name, to_dict
 from ermrl.core.errors import RunDirError
 from ermrl.core.folder import Folder
 from ermrl.core.results import EVAL, TRAIN, read_csv
+from ermrl.training.wandb_log import last_steps
 
 RECORD = "wandb.json"
 RUN_ID = re.compile(r"[a-z0-9]{1,64}")
@@ -58,12 +61,14 @@ def recorded(run_dir: Path) -> dict[str, Any] | None:
         got = None
     ok = (isinstance(got, dict) and isinstance(got.get("id"), str)
           and RUN_ID.fullmatch(got["id"]) is not None
-          and all(isinstance(got.get(k), str) for k in ("entity", "project"))
+          and all(isinstance(got.get(k), str) for k in ("entity", "project", "user"))
+          and isinstance(got.get("open"), bool)
           and isinstance(got.get("logged"), dict)
           and all(isinstance(k, str) and isinstance(v, int) and not isinstance(v, bool)
                   for k, v in got["logged"].items()))
     if not ok:
-        _say(f"found '{path}' not as ermrl writes it: a new W&B run is started")
+        print(f"ermrl: '{path}' is not what ermrl writes there: a new W&B run is started",
+              file=sys.stderr)
         return None
     return got
 
@@ -74,10 +79,10 @@ class WandB:
     def __init__(self, cfg: RunConfig, run_dir: Path, wandb: Any) -> None:
         self.folder = Folder(run_dir)
         c = cfg.wandb
-        entity = c.entity or _default_entity(wandb)
+        entity, user = c.entity or _default_entity(wandb), getpass.getuser()
         before = recorded(run_dir)
-        same = before is not None and (before["entity"], before["project"]) == (entity, c.project)
-        self.logged: dict[str, int] = dict(before["logged"]) if same and before else {}
+        same = before is not None and (before["entity"], before["project"], before["user"]) == (
+            entity, c.project, user)
         config = to_dict(cfg)
         if before is not None and not same:
             config["continues_wandb_run"] = before["id"]  # linked by name and by this note
@@ -86,13 +91,26 @@ class WandB:
             job_type=f"{kind_name(cfg.algo)}-{cfg.variant}", tags=[cfg.env], config=config,
             id=before["id"] if same and before else None, resume="allow" if same else None,
             settings=wandb.Settings(silent=True, console="off"))
-        self.record = {"id": self.run.id, "entity": entity, "project": c.project}
+        self.record = {"id": self.run.id, "entity": entity, "project": c.project, "user": user}
+        self.logged: dict[str, int] = {}
+        if same and before is not None:
+            self.logged = self._held(before) if before["open"] else dict(before["logged"])
         self.sent = dict(self.logged)
-        self._write()
+        self._write(open_=True)
         self._send_logged_rows(Path(run_dir))
 
-    def _write(self) -> None:
-        self.folder.write_json(RECORD, {**self.record, "logged": self.logged})
+    def _held(self, before: dict[str, Any]) -> dict[str, int]:
+        """What W&B holds of a run whose last session was killed."""
+        if self.run.settings.mode != "offline":  # W&B ignores a row below the resumed step
+            last = max(int(self.run.step) - 1, *before["logged"].values(), -1)
+            return {"train": last, "eval": last}
+        here = Path(self.run.settings.sync_dir)
+        logs = [p for p in here.parent.glob(f"offline-run-*-{before['id']}/run-*.wandb")
+                if p.parent != here]
+        return {**before["logged"], **last_steps(logs)}
+
+    def _write(self, open_: bool) -> None:
+        self.folder.write_json(RECORD, {**self.record, "logged": self.logged, "open": open_})
 
     def _send_logged_rows(self, run_dir: Path) -> None:
         """The logs' rows W&B does not hold (see above), in step order."""
@@ -112,7 +130,7 @@ class WandB:
     def close(self) -> None:
         self.run.finish()  # W&B writes (offline) or uploads (online) what it holds
         self.logged = dict(self.sent)
-        self._write()
+        self._write(open_=False)
 
 
 def _number(text: str) -> float | None:
