@@ -30,3 +30,10 @@ def snapshot(path: Path) -> dict[str, bytes]:
         return {}
     return {str(p.relative_to(path)): p.read_bytes() for p in sorted(path.rglob("*"))
             if p.is_file()}
+
+
+def without_speed(path: Path) -> list[list[str]]:
+    """A train.csv's rows less steps_per_sec, the one column a machine's speed moves."""
+    rows = [line.split(",") for line in path.read_text().splitlines()]
+    col = rows[0].index("steps_per_sec")
+    return [r[:col] + r[col + 1:] for r in rows]

@@ -16,7 +16,7 @@ from safetensors.numpy import load_file
 from ermrl.cli import main
 from ermrl.core import results
 from ermrl.training import checkpoint, plugins
-from helpers import snapshot
+from helpers import snapshot, without_speed
 
 EXAMPLES = Path(__file__).parents[1] / "examples"
 EXE = str(Path(sys.executable).with_name("ermrl"))
@@ -28,12 +28,6 @@ RUN = ["train", "--algo", "crossq:CROSSQ", "--erm", "--erm.within-buffer", "fewe
        "--env", "Pendulum-v1", "--total-steps", "800", "--warmup-steps", "200",
        "--eval-every", "400", "--eval-episodes", "2", "--checkpoint-every", "200",
        "--log-every", "100", "--no-progress"]
-
-
-def without_speed(path: Path) -> list[list[str]]:
-    rows = [line.split(",") for line in path.read_text().splitlines()]
-    col = rows[0].index("steps_per_sec")
-    return [r[:col] + r[col + 1:] for r in rows]
 
 
 def test_plugins_train_and_a_killed_run_resumes_byte_for_byte(tmp_path):

@@ -16,7 +16,7 @@ from ermrl.cli import main
 from ermrl.core import results
 from ermrl.core.config import CERConfig, EREConfig
 from ermrl.training import checkpoint, loop
-from helpers import ermrl, snapshot, tiny
+from helpers import ermrl, snapshot, tiny, without_speed
 
 TESTS = Path(__file__).parent
 EXE = str(Path(sys.executable).with_name("ermrl"))
@@ -25,12 +25,6 @@ EXE = str(Path(sys.executable).with_name("ermrl"))
 RUN = ["--env", "Pendulum-v1", "--erm", "--total-steps", "1800", "--warmup-steps", "300",
        "--eval-every", "400", "--eval-episodes", "2", "--hidden-sizes", "32", "32",
        "--checkpoint-every", "300", "--log-every", "200", "--no-progress"]
-
-
-def without_speed(path: Path) -> list[list[str]]:
-    rows = [line.split(",") for line in path.read_text().splitlines()]
-    col = rows[0].index("steps_per_sec")
-    return [r[:col] + r[col + 1:] for r in rows]
 
 
 def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 300) -> None:

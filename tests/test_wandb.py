@@ -14,7 +14,7 @@ import pytest
 
 from ermrl.core import results
 from ermrl.training import checkpoint, loop
-from helpers import tiny
+from helpers import tiny, without_speed
 
 wandb = pytest.importorskip("wandb")
 from ermrl.training.wandb_log import history  # noqa: E402 - after the skip: W&B's protobufs
@@ -25,12 +25,6 @@ GRID = ('algos = ["td3"]\nvariants = ["base", "erm"]\nenvs = ["Pendulum-v1"]\nse
         '[track]\nwandb = true\nproject = "erm-test"\n'
         "[overrides]\ntotal_steps = 1000\nwarmup_steps = 200\neval_every = 400\n"
         "eval_episodes = 1\nhidden_sizes = [16, 16]\ncheckpoint_every = 200\nlog_every = 5\n")
-
-
-def without_speed(path: Path) -> list[list[str]]:
-    rows = [line.split(",") for line in path.read_text().splitlines()]
-    col = rows[0].index("steps_per_sec")
-    return [r[:col] + r[col + 1:] for r in rows]
 
 
 def logged_steps(run: dict, section: str) -> list[int]:
